@@ -1,0 +1,371 @@
+"""Plans: actions, evaluation on the world samples, and the task-plan expansion.
+
+Sections 4 and 5 of the planning model.  A plan is a sequence of actions
+``("pick", goal_id)`` and ``("place", goal_id)``.  :class:`Instance` compiles a
+scenario and its world samples into arrays once; :func:`evaluate` runs a plan
+in every sample at once (vectorised over the N samples).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Any, Iterable, Sequence
+
+import numpy as np
+
+from .samples import World, build_world
+from .scenario import Problem, Scenario, ScenarioError, effective_min_success
+
+PICK = "pick"
+PLACE = "place"
+Action = tuple[str, str]
+
+EPS = 1e-9
+
+
+class PlanError(ScenarioError):
+    """An action list that cannot be read (unknown goal, unknown kind)."""
+
+
+@dataclass(frozen=True, eq=False)
+class Instance:
+    """A scenario compiled for evaluation and search: arrays indexed by goal."""
+
+    scenario: Scenario
+    world: World
+    goal_ids: tuple[str, ...]
+    item_loc: np.ndarray  # (G,) location index of each goal's item
+    dest: np.ndarray  # (G,) location index of each goal's destination
+    avail: np.ndarray
+    t_min: np.ndarray
+    t_max: np.ndarray
+    importance: np.ndarray
+    e_h: np.ndarray  # human effort of each goal
+    min_success: np.ndarray
+    must_attempt: np.ndarray  # bool (G,)
+    must_skip: np.ndarray  # bool (G,)
+    in_payload: np.ndarray  # bool (G,)
+    start: int
+    start_time: float
+    capacity: int
+    pick_s: float
+    place_s: float
+    A: float
+    B: float
+    robot_coef: float
+
+    @classmethod
+    def build(cls, scenario: Scenario, world: World | None = None) -> "Instance":
+        if world is None:
+            world = build_world(scenario)
+        loc = {lid: k for k, lid in enumerate(world.location_ids)}
+        items = {it.id: it for it in scenario.items}
+        goals = scenario.goals
+        dist = world.dist
+        item_loc = np.array([loc[items[g.item].location] for g in goals], dtype=np.int64)
+        dest = np.array([loc[g.destination] for g in goals], dtype=np.int64)
+        d_h = dist[dest, item_loc] + dist[item_loc, dest]
+        e_h = np.array([
+            g.human_effort if g.human_effort is not None else scenario.cost.human_coef * d * d
+            for g, d in zip(goals, d_h)
+        ], dtype=float)
+        ids = tuple(g.id for g in goals)
+        c = scenario.constraints
+        payload = set(scenario.robot.payload)
+        return cls(
+            scenario=scenario,
+            world=world,
+            goal_ids=ids,
+            item_loc=item_loc,
+            dest=dest,
+            avail=np.array([items[g.item].available_at for g in goals], dtype=float),
+            t_min=np.array([g.t_min for g in goals], dtype=float),
+            t_max=np.array([g.t_max for g in goals], dtype=float),
+            importance=np.array([g.importance for g in goals], dtype=float),
+            e_h=e_h,
+            min_success=np.array([effective_min_success(scenario, g) for g in goals], dtype=float),
+            must_attempt=np.array([g in c.must_attempt for g in ids], dtype=bool),
+            must_skip=np.array([g in c.must_skip for g in ids], dtype=bool),
+            in_payload=np.array([g.item in payload for g in goals], dtype=bool),
+            start=loc[scenario.robot.start],
+            start_time=float(scenario.robot.start_time),
+            capacity=int(scenario.robot.capacity),
+            pick_s=float(scenario.robot.pick_s),
+            place_s=float(scenario.robot.place_s),
+            A=float(scenario.cost.A),
+            B=float(scenario.cost.B),
+            robot_coef=float(scenario.cost.robot_coef),
+        )
+
+    def with_scenario(self, scenario: Scenario) -> "Instance":
+        """The same world samples (common random numbers) for a variant that
+        changes only goals, constraints or cost, never the floor or the robot."""
+        return Instance.build(scenario, self.world)
+
+    @property
+    def n_goals(self) -> int:
+        return len(self.goal_ids)
+
+    @property
+    def n_samples(self) -> int:
+        return self.world.n_samples
+
+    def goal_index(self, goal_id: str) -> int:
+        try:
+            return self.goal_ids.index(goal_id)
+        except ValueError:
+            raise PlanError([Problem("actions", f"unknown goal {goal_id!r}")]) from None
+
+    @property
+    def skip_cost(self) -> np.ndarray:
+        """What a skipped goal costs: A * I(g) * e_h(g)."""
+        return self.A * self.importance * self.e_h
+
+    @property
+    def robot_weight(self) -> np.ndarray:
+        """Cost of one metre driven for goal g: B * I(g) * robot_coef."""
+        return self.B * self.importance * self.robot_coef
+
+
+@dataclass
+class Evaluation:
+    """A plan evaluated on the samples: section 11's plan object, and more."""
+
+    actions: list[Action]
+    attempted: list[str]
+    skipped: list[str]
+    cost: float
+    human_cost: float
+    robot_cost: float
+    success: dict[str, float]
+    feasible: bool
+    violations: list[str]
+    arrival: dict[str, np.ndarray] = field(repr=False, default_factory=dict)
+    robot_distance: dict[str, float] = field(default_factory=dict)
+
+    def key(self) -> tuple[tuple[str, ...], tuple[str, ...]]:
+        return tuple(self.attempted), tuple(sorted(self.skipped))
+
+    def to_dict(self, *, with_feasibility: bool = False) -> dict[str, Any]:
+        d: dict[str, Any] = {
+            "attempted": list(self.attempted),
+            "skipped": list(self.skipped),
+            "actions": [list(a) for a in self.actions],
+            "cost": self.cost,
+            "human_cost": self.human_cost,
+            "robot_cost": self.robot_cost,
+            "success": dict(self.success),
+        }
+        if with_feasibility:
+            d["feasible"] = self.feasible
+            d["violations"] = list(self.violations)
+        return d
+
+
+def parse_actions(text: str) -> list[Action]:
+    """``pick:g1,pick:g2,place:g2,place:g1`` -> [("pick", "g1"), ...]."""
+    out: list[Action] = []
+    text = text.strip()
+    if not text:
+        return out
+    for k, part in enumerate(text.split(",")):
+        kind, sep, gid = part.strip().partition(":")
+        kind = kind.strip().lower()
+        if not sep or kind not in (PICK, PLACE) or not gid.strip():
+            raise PlanError([Problem(f"actions[{k}]",
+                                     f"{part.strip()!r} is not pick:GOAL or place:GOAL")])
+        out.append((kind, gid.strip()))
+    return out
+
+
+def _check_actions(inst: Instance, actions: Sequence[Action]) -> list[tuple[int, int]]:
+    coded = []
+    problems = []
+    for k, a in enumerate(actions):
+        if len(a) != 2 or a[0] not in (PICK, PLACE):
+            problems.append(Problem(f"actions[{k}]", f"{a!r} is not (pick|place, goal)"))
+            continue
+        if a[1] not in inst.goal_ids:
+            problems.append(Problem(f"actions[{k}]", f"unknown goal {a[1]!r}"))
+            continue
+        coded.append((0 if a[0] == PICK else 1, inst.goal_ids.index(a[1])))
+    if problems:
+        raise PlanError(problems)
+    return coded
+
+
+@dataclass
+class Trace:
+    """Per action: where the robot went and when, in every sample."""
+
+    loc_before: list[int]
+    loc_after: list[int]
+    t_move_end: list[np.ndarray]  # after the move
+    t_ready: list[np.ndarray]  # after waiting (pick: available_at; place: t_min)
+    t_end: list[np.ndarray]  # after the action (place: the item's arrival)
+    load_after: list[int]
+
+
+def simulate(inst: Instance, coded: Sequence[tuple[int, int]]) -> Trace:
+    N = inst.n_samples
+    T = inst.world.T
+    loc = inst.start
+    t = np.full(N, inst.start_time)
+    load = int(inst.in_payload.sum())
+    tr = Trace([], [], [], [], [], [])
+    for kind, g in coded:
+        target = int(inst.item_loc[g] if kind == 0 else inst.dest[g])
+        tr.loc_before.append(loc)
+        t = t + T[loc, target]
+        tr.t_move_end.append(t)
+        if kind == 0:
+            ready = np.maximum(t, inst.avail[g])
+            end = ready + inst.pick_s
+            load += 1
+        else:
+            # t = max(t + place_s, t_min): the robot waits when early
+            end = np.maximum(t + inst.place_s, inst.t_min[g])
+            ready = end - inst.place_s
+            ready = np.maximum(ready, t)
+            load -= 1
+        tr.t_ready.append(ready)
+        tr.t_end.append(end)
+        tr.load_after.append(load)
+        tr.loc_after.append(target)
+        loc = target
+        t = end
+    return tr
+
+
+def evaluate(inst: Instance, actions: Sequence[Action]) -> Evaluation:
+    """Cost, human and robot parts, success per goal, feasibility, violations."""
+    coded = _check_actions(inst, actions)
+    ids = inst.goal_ids
+    G = inst.n_goals
+    violations: list[str] = []
+    picked = inst.in_payload.copy()
+    placed = np.zeros(G, dtype=bool)
+    placed_order: list[int] = []
+    load = int(picked.sum())
+    for k, (kind, g) in enumerate(coded):
+        gid = ids[g]
+        if inst.must_skip[g]:
+            violations.append(f"action {k + 1}: {gid} is in must_skip")
+        if kind == 0:
+            if picked[g]:
+                what = "is already on the robot" if inst.in_payload[g] else "is picked twice"
+                violations.append(f"action {k + 1}: {gid} {what}")
+            picked[g] = True
+            load += 1
+            if load > inst.capacity:
+                violations.append(f"action {k + 1}: load {load} exceeds the capacity {inst.capacity}")
+        else:
+            if not picked[g] or placed[g]:
+                why = "placed twice" if placed[g] else "placed before it is picked"
+                violations.append(f"action {k + 1}: {gid} is {why}")
+            else:
+                placed[g] = True
+                placed_order.append(g)
+            load -= 1
+    for g in range(G):
+        if picked[g] and not placed[g]:
+            violations.append(f"{ids[g]} is picked but never placed")
+        if inst.must_attempt[g] and not placed[g]:
+            violations.append(f"{ids[g]} is in must_attempt but not placed")
+
+    tr = simulate(inst, coded)
+    N = inst.n_samples
+    dist = inst.world.dist
+    success = np.zeros(G)
+    arrival: dict[str, np.ndarray] = {}
+    leg = np.zeros(G)
+    counted: set[int] = set()
+    for k, (kind, g) in enumerate(coded):
+        leg[g] += dist[tr.loc_before[k], tr.loc_after[k]]
+        if kind == 1 and placed[g] and g not in counted:
+            counted.add(g)
+            arr = tr.t_end[k]
+            arrival[ids[g]] = arr
+            success[g] = np.count_nonzero(arr <= inst.t_max[g]) / N
+    for g in placed_order:
+        if success[g] < inst.min_success[g] - EPS:
+            violations.append(
+                f"{ids[g]}: success {success[g]:.3f} is below its minimum {inst.min_success[g]:.3f}")
+    human = float(np.sum(inst.skip_cost * (1.0 - success)))
+    robot = float(np.sum((inst.robot_weight * leg)[placed]))
+    attempted = [ids[g] for g in placed_order]
+    return Evaluation(
+        actions=[(PICK if kind == 0 else PLACE, ids[g]) for kind, g in coded],
+        attempted=attempted,
+        skipped=[ids[g] for g in range(G) if not placed[g]],
+        cost=human + robot,
+        human_cost=human,
+        robot_cost=robot,
+        success={ids[g]: float(success[g]) for g in range(G)},
+        feasible=not violations,
+        violations=violations,
+        arrival=arrival,
+        robot_distance={ids[g]: float(leg[g]) for g in placed_order},
+    )
+
+
+# ---------------------------------------------------------------------------
+# The task plan shown to people (paper Fig. 7)
+
+PCTS = (10, 50, 90)
+
+
+def _pct(x: np.ndarray) -> list[float]:
+    return [float(v) for v in np.percentile(x, PCTS)]
+
+
+def task_plan(inst: Instance, actions: Sequence[Action]) -> list[dict[str, Any]]:
+    """Expand a plan into move / wait / pick / place steps.
+
+    Each step has ``kind``, ``goal``, ``location``, the 10th/50th/90th
+    percentile of its end time over the samples (``t_p10``, ``t_p50``,
+    ``t_p90``) and ``load`` after it; a move also has ``from``, ``to``,
+    ``distance_m`` and its ``path`` (cell centres in metres); a wait has the
+    share of samples in which the robot waits at all."""
+    coded = _check_actions(inst, actions)
+    tr = simulate(inst, coded)
+    ids = inst.goal_ids
+    locs = inst.world.location_ids
+    steps: list[dict[str, Any]] = []
+    load = int(inst.in_payload.sum())
+
+    def step(kind: str, g: int, loc: int, t: np.ndarray, **extra: Any) -> None:
+        p10, p50, p90 = _pct(t)
+        steps.append({"kind": kind, "goal": ids[g], "location": locs[loc],
+                      "t_p10": p10, "t_p50": p50, "t_p90": p90, "load": load, **extra})
+
+    for k, (kind, g) in enumerate(coded):
+        a, b = tr.loc_before[k], tr.loc_after[k]
+        if a != b:
+            step("move", g, b, tr.t_move_end[k], **{
+                "from": locs[a], "to": locs[b],
+                "distance_m": float(inst.world.dist[a, b]),
+                "path": [list(p) for p in inst.world.paths.path_xy(a, b)],
+            })
+        waited = tr.t_ready[k] - tr.t_move_end[k]
+        share = float(np.count_nonzero(waited > EPS)) / inst.n_samples
+        if share > 0:
+            step("wait", g, b, tr.t_ready[k], share_waiting=share,
+                 wait_s_p50=float(np.percentile(waited, 50)))
+        load = tr.load_after[k]
+        extra: dict[str, Any] = {}
+        if kind == 1:
+            extra["success"] = float(np.count_nonzero(tr.t_end[k] <= inst.t_max[g]) / inst.n_samples)
+            extra["t_min"] = float(inst.t_min[g])
+            extra["t_max"] = float(inst.t_max[g])
+        step(PICK if kind == 0 else PLACE, g, b, tr.t_end[k], **extra)
+    return steps
+
+
+def actions_from(seq: Iterable[tuple[int, int]], inst: Instance) -> list[Action]:
+    return [(PICK if k == 0 else PLACE, inst.goal_ids[g]) for k, g in seq]
+
+
+def is_close(a: float, b: float) -> bool:
+    return math.isclose(a, b, rel_tol=1e-9, abs_tol=1e-9)

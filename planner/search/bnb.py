@@ -1,0 +1,448 @@
+"""Best-first branch and bound over action sequences (paper Alg. 1, model section 6).
+
+A node is a partial action sequence: where the robot stands, which goals are
+picked and placed, the time in every sample, and the cost that is already
+final (human cost of placed goals, robot legs driven so far).  Every node
+whose load is empty is itself a complete plan (the rest skipped), so an
+incumbent exists from the first step.
+
+Exactness-preserving pruning:
+
+* the lower bound: final costs so far, plus for every open goal the cheaper
+  of skipping it and attempting it with the success it would have if the
+  robot went for it straight away along the fastest chain of legs of each
+  sample (``T_lb``; time only grows, so no plan does better), and the least
+  robot distance its legs can have;
+* failed goals: a child whose placed goal misses its ``min_success``, or
+  whose carried or required goal cannot reach it any more, is dropped;
+* dominance: two nodes at the same location with the same picked and placed
+  goals (and, while the band is collected, the same placement order), where
+  one is no later in every sample and no costlier, make the other redundant.
+"""
+
+from __future__ import annotations
+
+import heapq
+from dataclasses import dataclass
+from typing import Optional
+
+import numpy as np
+
+from ..plan import EPS, Evaluation, Instance, evaluate
+from .stop import (
+    AnyOf,
+    Callbacks,
+    Cancelled,
+    Clock,
+    Progress,
+    SolveResult,
+    Status,
+    StoppingCriterion,
+)
+
+REPORT_EVERY_S = 0.25  # progress reports: at least twice a second
+CHECK_EVERY = 8  # expansions between looks at the clock and the criteria
+DOMINANCE_LIST = 24  # entries kept per dominance key (more: no check; still exact)
+
+
+class _Node:
+    __slots__ = ("loc", "picked", "placed", "load", "t", "accrued", "parent",
+                 "action", "order", "bound", "depth", "dead")
+
+    def __init__(self, loc, picked, placed, load, t, accrued, parent, action, order, bound, depth):
+        self.loc = loc
+        self.picked = picked
+        self.placed = placed
+        self.load = load
+        self.t = t
+        self.accrued = accrued
+        self.parent = parent
+        self.action = action
+        self.order = order
+        self.bound = bound
+        self.depth = depth
+        self.dead = False
+
+    def actions(self) -> list[tuple[int, int]]:
+        out = []
+        n = self
+        while n is not None and n.action is not None:
+            out.append(n.action)
+            n = n.parent
+        out.reverse()
+        return out
+
+
+@dataclass
+class _Band:
+    """Cheapest complete plan per attempted order, within the band."""
+
+    band: float
+    limit: int
+
+    def __post_init__(self) -> None:
+        self.plans: dict[tuple[int, ...], tuple[float, _Node]] = {}
+        self._kth: Optional[float] = None
+
+    def offer(self, order: tuple[int, ...], cost: float, node: _Node) -> None:
+        old = self.plans.get(order)
+        if old is None or cost < old[0] - 1e-12:
+            self.plans[order] = (cost, node)
+            if len(self.plans) > 2 * self.limit:
+                self._trim()
+
+    def _trim(self) -> None:
+        kept = sorted(self.plans.items(), key=lambda kv: (kv[1][0], kv[0]))[: self.limit]
+        self.plans = dict(kept)
+        self._kth = kept[-1][1][0]
+
+    def threshold(self, incumbent: float) -> float:
+        th = (1.0 + self.band) * incumbent
+        if self._kth is not None and len(self.plans) >= self.limit:
+            th = min(th, self._kth)
+        return th
+
+    def final(self, optimum: float) -> list[tuple[float, _Node]]:
+        lim = (1.0 + self.band) * optimum + 1e-9
+        items = sorted(((c, o, n) for o, (c, n) in self.plans.items() if c <= lim),
+                       key=lambda x: (x[0], x[1]))
+        return [(c, n) for c, _, n in items[: self.limit]]
+
+
+class BranchAndBound:
+    def __init__(self, inst: Instance):
+        self.inst = inst
+        G = inst.n_goals
+        self.G = G
+        self.N = inst.n_samples
+        w = inst.world
+        T, L = w.T, w.T_lb
+        self.T = T
+        dist = w.dist
+        m = dist.shape[0]
+        il, de = inst.item_loc, inst.dest
+        ps, pl = inst.pick_s, inst.place_s
+        # success of an open goal in sample s is only possible if the time t at
+        # the node satisfies t <= Qpick[c, g, s] (c: where the robot stands)
+        D = inst.t_max[:, None] - ps - pl - L[il, de]  # (G, N)
+        avail_ok = inst.avail[:, None] <= D
+        self.Qpick = np.empty((m, G, self.N))
+        self.Qplace = np.empty((m, G, self.N))
+        for c in range(m):
+            self.Qpick[c] = np.where(avail_ok, D - L[c, il], -np.inf)
+            self.Qplace[c] = inst.t_max[:, None] - pl - L[c, de]
+        skip = inst.must_skip
+        act_items = [(g, int(il[g])) for g in range(G) if not skip[g] and not inst.in_payload[g]]
+        act_dests = [(g, int(de[g])) for g in range(G) if not skip[g]]
+
+        def static_lb(target: int, g: int) -> float:
+            locs = [l for h, l in act_items if h != g] + [l for h, l in act_dests if h != g]
+            return min((float(dist[l, target]) for l in locs), default=np.inf)
+
+        spick = np.array([static_lb(int(il[g]), g) for g in range(G)])
+        splace = np.array([static_lb(int(de[g]), g) for g in range(G)])
+        # least robot distance of the legs still to come, by where the robot stands
+        self.pick_lb = np.minimum(dist[:, il].T, spick[:, None])  # (G, m)
+        self.place_lb_carried = np.minimum(dist[:, de].T, splace[:, None])  # (G, m)
+        self.place_lb_open = np.minimum(dist[il, de], splace)  # (G,)
+        self.skipc = inst.skip_cost
+        self.rw = inst.robot_weight
+        self.ms = inst.min_success - EPS
+        self.must = inst.must_attempt
+        self.base = float(self.skipc[skip].sum())  # must-skip goals always cost this
+        self.allowed = [g for g in range(G) if not skip[g]]
+        self.dist = dist
+        self.stats_dominated = 0
+        self.stats_pruned = 0
+
+    # ------------------------------------------------------------------
+    def bound(self, loc: int, t: np.ndarray, picked: int, placed: int, accrued: float) -> Optional[float]:
+        """Lower bound on every complete plan below the node, or None when no
+        feasible plan is below it."""
+        lb = accrued + self.base
+        carried = [g for g in self.allowed if (picked >> g) & 1 and not (placed >> g) & 1]
+        open_ = [g for g in self.allowed if not (picked >> g) & 1]
+        N = self.N
+        if carried:
+            P = np.count_nonzero(t <= self.Qplace[loc, carried], axis=1) / N
+            if np.any(P < self.ms[carried]):
+                return None
+            lb += float(np.dot(self.skipc[carried], 1.0 - P)
+                        + np.dot(self.rw[carried], self.place_lb_carried[carried, loc]))
+        if open_:
+            P = np.count_nonzero(t <= self.Qpick[loc, open_], axis=1) / N
+            sk = self.skipc[open_]
+            att = sk * (1.0 - P) + self.rw[open_] * (self.pick_lb[open_, loc] + self.place_lb_open[open_])
+            dead = P < self.ms[open_]
+            must = self.must[open_]
+            if np.any(dead & must):
+                return None
+            val = np.where(dead, sk, np.where(must, att, np.minimum(sk, att)))
+            lb += float(val.sum())
+        return lb
+
+    def complete_cost(self, node: _Node) -> Optional[float]:
+        """Cost of the node as a complete plan (the rest skipped), if valid."""
+        if node.load:
+            return None
+        placed = node.placed
+        if any(self.must[g] and not (placed >> g) & 1 for g in range(self.G)):
+            return None
+        rest = sum(self.skipc[g] for g in self.allowed if not (placed >> g) & 1)
+        return node.accrued + self.base + float(rest)
+
+    # ------------------------------------------------------------------
+    def solve(self, *, stop: Optional[StoppingCriterion] = None,
+              callbacks: Optional[Callbacks] = None,
+              band: float = 0.0, band_limit: int = 1,
+              collect_band: bool = False,
+              incumbent_actions: Optional[list[tuple[int, int]]] = None) -> SolveResult:
+        inst = self.inst
+        clock = Clock()
+        cb = callbacks or Callbacks()
+        G, N = self.G, self.N
+        T = self.T
+        il, de = inst.item_loc, inst.dest
+        avail, tmin, tmax = inst.avail, inst.t_min, inst.t_max
+        ps, pl = inst.pick_s, inst.place_s
+        rw, skipc, ms = self.rw, self.skipc, self.ms
+        dist = self.dist
+        cap = inst.capacity
+        bandrec = _Band(band if collect_band else 0.0, band_limit) if collect_band else None
+
+        picked0 = 0
+        for g in range(G):
+            if inst.in_payload[g]:
+                picked0 |= 1 << g
+        t0 = np.full(N, inst.start_time)
+        root_bound = self.bound(inst.start, t0, picked0, 0, 0.0)
+        nodes = 0
+        best_cost = np.inf
+        best_node: Optional[_Node] = None
+        first_inc_s: Optional[float] = None
+        open_heap: list = []
+        counter = 0
+        dom: dict = {}
+
+        def threshold() -> float:
+            if bandrec is not None and np.isfinite(best_cost):
+                return bandrec.threshold(best_cost) + 1e-9
+            return best_cost - 1e-9
+
+        def progress() -> Progress:
+            lb = open_heap[0][0] if open_heap else best_cost
+            lb = min(lb, best_cost)
+            return Progress(nodes=nodes, elapsed_s=clock.elapsed(),
+                            incumbent=None if not np.isfinite(best_cost) else float(best_cost),
+                            lower_bound=float(lb if np.isfinite(lb) else (root_bound or 0.0)),
+                            open_nodes=len(open_heap))
+
+        def offer(node: _Node) -> None:
+            nonlocal best_cost, best_node, first_inc_s
+            c = self.complete_cost(node)
+            if c is None:
+                return
+            if bandrec is not None:
+                bandrec.offer(node.order, c, node)
+            if c < best_cost - 1e-12:
+                best_cost = c
+                best_node = node
+                if first_inc_s is None:
+                    first_inc_s = clock.elapsed()
+                cb.on_incumbent(float(c), progress())
+
+        def dominated(node: _Node) -> bool:
+            key = (node.loc, node.picked, node.placed, node.order) if bandrec is not None \
+                else (node.loc, node.picked, node.placed)
+            lst = dom.get(key)
+            t, acc = node.t, node.accrued + 1e-12
+            if lst is None:
+                dom[key] = [node]
+                return False
+            for other in lst:
+                if other.accrued <= acc and not other.dead and np.all(other.t <= t):
+                    return True
+            keep = []
+            for other in lst:
+                if node.accrued <= other.accrued + 1e-12 and np.all(t <= other.t):
+                    other.dead = True
+                else:
+                    keep.append(other)
+            if len(keep) < DOMINANCE_LIST:
+                keep.append(node)
+            dom[key] = keep
+            return False
+
+        def push(node: _Node) -> None:
+            nonlocal counter
+            counter += 1
+            heapq.heappush(open_heap, (node.bound, -node.depth, counter, node))
+
+        if root_bound is not None:
+            root = _Node(inst.start, picked0, 0, bin(picked0).count("1"), t0, 0.0,
+                         None, None, (), root_bound, 0)
+            offer(root)
+            push(root)
+        if incumbent_actions:
+            self._seed(incumbent_actions, offer)
+
+        status = None
+        last_report = -1.0
+        cb.on_progress(progress())
+        while open_heap:
+            if nodes % CHECK_EVERY == 0:
+                el = clock.elapsed()
+                if stop is not None:
+                    pr = progress()
+                    if stop(pr):
+                        cancelled = isinstance(stop, Cancelled) or (
+                            isinstance(stop, AnyOf) and stop.cancelled(pr))
+                        status = Status.CANCELLED if cancelled else None
+                        break
+                if el - last_report >= REPORT_EVERY_S:
+                    last_report = el
+                    cb.on_progress(progress())
+            b, _, _, node = heapq.heappop(open_heap)
+            if node.dead:
+                continue
+            if b > threshold():
+                self.stats_pruned += 1
+                continue
+            nodes += 1
+            loc, t, picked, placed, load = node.loc, node.t, node.picked, node.placed, node.load
+            acc = node.accrued
+            depth = node.depth + 1
+            children = []
+            # places first, then picks, each in goal order: deterministic
+            for g in self.allowed:
+                bit = 1 << g
+                if picked & bit and not placed & bit:
+                    d = int(de[g])
+                    tn = np.maximum(t + T[loc, d] + pl, tmin[g])
+                    P = np.count_nonzero(tn <= tmax[g]) / N
+                    if P < ms[g]:
+                        continue  # failed goal: nothing below can be feasible
+                    a = acc + skipc[g] * (1.0 - P) + rw[g] * dist[loc, d]
+                    children.append((d, picked, placed | bit, load - 1, tn, a, (1, g),
+                                     node.order + (g,)))
+            if load < cap:
+                for g in self.allowed:
+                    bit = 1 << g
+                    if not picked & bit:
+                        i = int(il[g])
+                        tn = np.maximum(t + T[loc, i], avail[g]) + ps
+                        a = acc + rw[g] * dist[loc, i]
+                        children.append((i, picked | bit, placed, load + 1, tn, a, (0, g),
+                                         node.order))
+            th = threshold()
+            for (cl, cp, cpl, cload, tn, a, action, order) in children:
+                bd = self.bound(cl, tn, cp, cpl, a)
+                if bd is None or bd > th:
+                    self.stats_pruned += 1
+                    continue
+                child = _Node(cl, cp, cpl, cload, tn, a, node, action, order, bd, depth)
+                if dominated(child):
+                    self.stats_dominated += 1
+                    continue
+                if cload == 0:
+                    offer(child)
+                    th = threshold()
+                push(child)
+
+        if status is None:
+            status = Status.FEASIBLE if open_heap else Status.OPTIMAL
+        pr = progress()
+        if status == Status.OPTIMAL:
+            lower = best_cost if np.isfinite(best_cost) else np.inf
+            if not np.isfinite(best_cost):
+                status = Status.INFEASIBLE
+        else:
+            lower = pr.lower_bound
+            if not np.isfinite(best_cost) and status != Status.CANCELLED:
+                status = Status.UNKNOWN
+        cb.on_progress(pr)
+
+        best_eval: Optional[Evaluation] = None
+        band_evals: list[Evaluation] = []
+        if best_node is not None:
+            best_eval = evaluate(inst, _to_actions(inst, best_node.actions()))
+            if bandrec is not None:
+                for c, n in bandrec.final(best_cost):
+                    band_evals.append(best_eval if n is best_node else
+                                      evaluate(inst, _to_actions(inst, n.actions())))
+            else:
+                band_evals = [best_eval]
+            if status == Status.OPTIMAL:
+                lower = best_eval.cost
+            else:
+                lower = min(lower, best_eval.cost)
+        return SolveResult(
+            status=status, best=best_eval, nodes=nodes, elapsed_s=clock.elapsed(),
+            lower_bound=float(lower) if np.isfinite(lower) else float("nan"),
+            band=band_evals, first_incumbent_s=first_inc_s,
+            dominated=self.stats_dominated, pruned=self.stats_pruned,
+        )
+
+    def _seed(self, actions, offer) -> None:
+        """Offer a known plan (e.g. a greedy one) as the first incumbent."""
+        inst = self.inst
+        node = None
+        picked = sum(1 << g for g in range(self.G) if inst.in_payload[g])
+        t = np.full(self.N, inst.start_time)
+        loc, placed, load, acc, order = inst.start, 0, bin(picked).count("1"), 0.0, ()
+        for kind, g in actions:
+            if kind == 0:
+                i = int(inst.item_loc[g])
+                t = np.maximum(t + self.T[loc, i], inst.avail[g]) + inst.pick_s
+                acc += self.rw[g] * self.dist[loc, i]
+                picked |= 1 << g
+                load += 1
+                loc = i
+            else:
+                d = int(inst.dest[g])
+                t = np.maximum(t + self.T[loc, d] + inst.place_s, inst.t_min[g])
+                P = np.count_nonzero(t <= inst.t_max[g]) / self.N
+                if P < self.ms[g]:
+                    return
+                acc += self.skipc[g] * (1.0 - P) + self.rw[g] * self.dist[loc, d]
+                placed |= 1 << g
+                load -= 1
+                loc = d
+                order = order + (g,)
+            node = _Node(loc, picked, placed, load, t, acc, node, (kind, g), order, 0.0, 0)
+        if node is not None:
+            offer(node)
+
+
+def _to_actions(inst: Instance, coded: list[tuple[int, int]]) -> list[tuple[str, str]]:
+    return [("pick" if k == 0 else "place", inst.goal_ids[g]) for k, g in coded]
+
+
+def greedy_plan(inst: Instance) -> list[tuple[int, int]]:
+    """The paper's heuristic order: goals by deadline, each delivered straight
+    away when it meets its minimum success and lowers the cost."""
+    G, N = inst.n_goals, inst.n_samples
+    T, dist = inst.world.T, inst.world.dist
+    order = sorted(range(G), key=lambda g: (inst.t_max[g], inst.t_min[g], g))
+    loc, t = inst.start, np.full(N, inst.start_time)
+    seq: list[tuple[int, int]] = []
+    ms = inst.min_success - EPS
+    # deliver what is already on board first, by deadline
+    for g in order:
+        if inst.in_payload[g]:
+            d = int(inst.dest[g])
+            t = np.maximum(t + T[loc, d] + inst.place_s, inst.t_min[g])
+            loc = d
+            seq.append((1, g))
+    for g in order:
+        if inst.in_payload[g] or inst.must_skip[g]:
+            continue
+        i, d = int(inst.item_loc[g]), int(inst.dest[g])
+        tp = np.maximum(t + T[loc, i], inst.avail[g]) + inst.pick_s
+        tn = np.maximum(tp + T[i, d] + inst.place_s, inst.t_min[g])
+        P = np.count_nonzero(tn <= inst.t_max[g]) / N
+        gain = inst.skip_cost[g] * P - inst.robot_weight[g] * (dist[loc, i] + dist[i, d])
+        if P >= ms[g] and (gain > 0 or inst.must_attempt[g]):
+            seq += [(0, g), (1, g)]
+            loc, t = d, tn
+    return seq

@@ -1,0 +1,159 @@
+"""Stopping criteria, progress callbacks and the search result types.
+
+Stopping criteria follow PyVRP's ``pyvrp/stop``: small objects that are asked
+"stop now?" with the current progress.  They let a caller combine a time
+limit with "cancel requested" without the planner knowing where that request
+comes from.  The planner reads no clock except through these criteria.
+"""
+
+from __future__ import annotations
+
+import enum
+import time
+from dataclasses import dataclass, field
+from typing import TYPE_CHECKING, Any, Callable, Optional, Protocol
+
+if TYPE_CHECKING:  # pragma: no cover
+    from ..plan import Evaluation
+
+
+class Status(str, enum.Enum):
+    OPTIMAL = "optimal"  # proven optimal on the samples
+    FEASIBLE = "feasible"  # stopped early by a limit, best plan so far
+    INFEASIBLE = "infeasible"  # proven: no plan meets the constraints
+    CANCELLED = "cancelled"  # stopped on request
+    UNKNOWN = "unknown"  # stopped by a limit before any feasible plan was found
+
+
+@dataclass(frozen=True)
+class Progress:
+    nodes: int
+    elapsed_s: float
+    incumbent: Optional[float]  # cost of the best plan so far (None: none yet)
+    lower_bound: float
+    open_nodes: int
+
+    @property
+    def gap(self) -> Optional[float]:
+        return relative_gap(self.incumbent, self.lower_bound)
+
+
+def relative_gap(incumbent: Optional[float], lower_bound: float) -> Optional[float]:
+    if incumbent is None:
+        return None
+    if incumbent <= 1e-12:
+        return 0.0
+    return max(0.0, (incumbent - lower_bound) / incumbent)
+
+
+class StoppingCriterion(Protocol):
+    def __call__(self, progress: Progress) -> bool:  # pragma: no cover - protocol
+        ...
+
+
+class MaxRuntime:
+    def __init__(self, seconds: float):
+        if seconds <= 0:
+            raise ValueError(f"time limit must be positive, got {seconds}")
+        self.seconds = seconds
+
+    def __call__(self, progress: Progress) -> bool:
+        return progress.elapsed_s >= self.seconds
+
+
+class MaxNodes:
+    def __init__(self, nodes: int):
+        if nodes < 1:
+            raise ValueError(f"node limit must be at least 1, got {nodes}")
+        self.nodes = nodes
+
+    def __call__(self, progress: Progress) -> bool:
+        return progress.nodes >= self.nodes
+
+
+class Cancelled:
+    """Stops when ``requested()`` returns true (a threading.Event's is_set,
+    a database poll, ...).  The search reports status CANCELLED."""
+
+    def __init__(self, requested: Callable[[], bool]):
+        self.requested = requested
+
+    def __call__(self, progress: Progress) -> bool:
+        return bool(self.requested())
+
+
+class AnyOf:
+    def __init__(self, *criteria: StoppingCriterion):
+        self.criteria = [c for c in criteria if c is not None]
+
+    def __call__(self, progress: Progress) -> bool:
+        return any(c(progress) for c in self.criteria)
+
+    def cancelled(self, progress: Progress) -> bool:
+        return any(isinstance(c, Cancelled) and c(progress) for c in self.criteria)
+
+
+class Callbacks:
+    """No-op base class; override what you need (PyVRP's search callbacks)."""
+
+    def on_progress(self, progress: Progress) -> None:
+        pass
+
+    def on_incumbent(self, cost: float, progress: Progress) -> None:
+        pass
+
+
+class FunctionCallbacks(Callbacks):
+    def __init__(self, on_progress: Callable[[Progress], None]):
+        self._fn = on_progress
+
+    def on_progress(self, progress: Progress) -> None:
+        self._fn(progress)
+
+
+class Clock:
+    """The only clock the search reads (monotonic)."""
+
+    def __init__(self) -> None:
+        self.t0 = time.monotonic()
+
+    def elapsed(self) -> float:
+        return time.monotonic() - self.t0
+
+
+@dataclass
+class Infeasibility:
+    """Why no plan meets the constraints."""
+
+    message: str
+    constraints: list[str]  # the constraints that cannot hold together
+    best_success: dict[str, float]  # goal id -> best success reachable
+    goals: list[str] = field(default_factory=list)
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"message": self.message, "constraints": list(self.constraints),
+                "goals": list(self.goals), "best_success": dict(self.best_success)}
+
+
+@dataclass
+class SolveResult:
+    status: Status
+    best: Optional["Evaluation"]
+    nodes: int
+    elapsed_s: float
+    lower_bound: float
+    band: list["Evaluation"] = field(default_factory=list)
+    infeasibility: Optional[Infeasibility] = None
+    first_incumbent_s: Optional[float] = None
+    dominated: int = 0
+    pruned: int = 0
+
+    @property
+    def gap(self) -> Optional[float]:
+        return relative_gap(self.best.cost if self.best else None, self.lower_bound)
+
+    def stats(self) -> dict[str, Any]:
+        return {"nodes": self.nodes, "elapsed_s": self.elapsed_s,
+                "lower_bound": self.lower_bound, "gap": self.gap,
+                "first_incumbent_s": self.first_incumbent_s,
+                "pruned": self.pruned, "dominated": self.dominated}
