@@ -1,0 +1,374 @@
+"""Scenario validation and defaults (planning model, section 1).
+
+Every rejected document must name the offending field path and value, with
+one Problem per problem.
+"""
+
+from __future__ import annotations
+
+import copy
+import math
+
+import pytest
+
+from planner.scenario import ScenarioError, parse_scenario
+
+
+def only(problems, path):
+    """The single problem of a list, which must be at ``path``."""
+    assert [p.path for p in problems] == [path], problems
+    return problems[0]
+
+
+# ---------------------------------------------------------------------------
+# Cross-field rules
+
+
+def test_t_min_after_t_max(make_doc, problems_of):
+    doc = make_doc(goals=[{"id": "g1", "item": "i1", "destination": "B",
+                           "t_min": 300, "t_max": 120}])
+    p = only(problems_of(doc), "goals[0].t_max")
+    assert "120" in p.message and "300" in p.message
+    assert str(p).startswith("goals[0].t_max: ")
+
+
+def test_t_min_equal_t_max_is_valid(make_doc, parse):
+    doc = make_doc(goals=[{"id": "g1", "item": "i1", "destination": "B",
+                           "t_min": 300, "t_max": 300}])
+    assert parse(doc).goals[0].t_max == 300
+
+
+def test_unknown_item_of_a_goal(make_doc, problems_of):
+    doc = make_doc(goals=[{"id": "g1", "item": "i9", "destination": "B",
+                           "t_min": 0, "t_max": 10}])
+    assert "i9" in only(problems_of(doc), "goals[0].item").message
+
+
+def test_unknown_location_of_an_item(make_doc, problems_of):
+    doc = make_doc(items=[{"id": "i1", "location": "L9"}])
+    assert "L9" in only(problems_of(doc), "items[0].location").message
+
+
+def test_unknown_destination_of_a_goal(make_doc, problems_of):
+    doc = make_doc(goals=[{"id": "g1", "item": "i1", "destination": "L9",
+                           "t_min": 0, "t_max": 10}])
+    assert "L9" in only(problems_of(doc), "goals[0].destination").message
+
+
+def test_unknown_start_location(make_doc, problems_of):
+    doc = make_doc(robot={"start": "L9"})
+    assert "L9" in only(problems_of(doc), "robot.start").message
+
+
+@pytest.mark.parametrize("field", ["must_attempt", "must_skip"])
+def test_unknown_goal_in_constraints(make_doc, problems_of, field):
+    doc = make_doc(constraints={field: ["g1", "g9"]})
+    assert "g9" in only(problems_of(doc), f"constraints.{field}[1]").message
+
+
+def test_two_goals_for_one_item(make_doc, problems_of):
+    doc = make_doc(goals=[
+        {"id": "g1", "item": "i1", "destination": "B", "t_min": 0, "t_max": 10},
+        {"id": "g2", "item": "i1", "destination": "S", "t_min": 0, "t_max": 10},
+    ])
+    p = only(problems_of(doc), "goals[1].item")
+    assert "i1" in p.message and "g1" in p.message
+
+
+@pytest.mark.parametrize("kind", ["locations", "items", "goals", "zones"])
+def test_duplicate_ids(make_doc, problems_of, kind):
+    doc = make_doc()
+    if kind == "locations":
+        doc["locations"].append({"id": "A", "x": 15, "y": 15})
+        index = 3
+    elif kind == "items":
+        doc["items"].append({"id": "i1", "location": "S"})
+        index = 1
+    elif kind == "goals":
+        doc["items"].append({"id": "i2", "location": "S"})
+        doc["goals"].append({"id": "g1", "item": "i2", "destination": "B",
+                             "t_min": 0, "t_max": 10})
+        index = 1
+    else:
+        zone = {"id": "z", "x0": 0, "y0": 0, "x1": 10, "y1": 10, "v_avg": 0.5, "v_maxdelay": 0}
+        doc["zones"] = [zone, dict(zone)]
+        index = 1
+    dup = doc[kind][index]["id"]
+    p = only(problems_of(doc), f"{kind}[{index}].id")
+    assert repr(dup) in p.message
+
+
+def test_location_inside_an_obstacle(make_doc, problems_of):
+    # the obstacle covers the centre (15, 15) of the middle cell
+    floor = {"width_m": 30, "height_m": 30, "cell_m": 10,
+             "obstacles": [{"x0": 12, "y0": 12, "x1": 18, "y1": 18}]}
+    doc = make_doc(floor=floor)
+    doc["locations"].append({"id": "M", "x": 14, "y": 16})
+    p = only(problems_of(doc), "locations[3]")
+    assert "(14, 16)" in p.message and "obstacle" in p.message
+
+
+@pytest.mark.parametrize("x, y", [(30, 5), (5, 30), (-1, 5), (5, -0.5), (100, 100)])
+def test_location_off_the_floor(make_doc, problems_of, x, y):
+    doc = make_doc()
+    doc["locations"][1].update(x=x, y=y)
+    p = only(problems_of(doc), "locations[1]")
+    assert f"({x}, {y})" in p.message and "off the floor" in p.message
+
+
+def test_location_on_the_floor_edge_is_valid(make_doc, parse):
+    doc = make_doc()
+    doc["locations"][1].update(x=29.999, y=0)
+    parse(doc)
+
+
+def test_location_walled_in_by_obstacles(make_doc, problems_of):
+    # 5 x 5 cells of 10 m (centres 5, 15, ..., 45); a ring of blocked cells
+    # (i, j) with i, j in 2..4 around the free cell (3, 3)
+    floor = {"width_m": 50, "height_m": 50, "cell_m": 10, "obstacles": [
+        {"x0": 20, "y0": 24, "x1": 50, "y1": 26},  # cells (2..4, 2)
+        {"x0": 20, "y0": 44, "x1": 50, "y1": 46},  # cells (2..4, 4)
+        {"x0": 24, "y0": 20, "x1": 26, "y1": 50},  # cells (2, 2..4)
+        {"x0": 44, "y0": 20, "x1": 46, "y1": 50},  # cells (4, 2..4)
+    ]}
+    doc = make_doc(floor=floor)
+    doc["locations"][2].update(x=15, y=45)  # B stays outside the ring
+    doc["locations"].append({"id": "W", "x": 35, "y": 35})
+    p = only(problems_of(doc), "locations[3]")
+    assert "'W'" in p.message and "reached" in p.message
+
+
+def test_diagonal_gap_does_not_connect(make_doc, problems_of):
+    # 3 x 3 cells; blocked (1, 0) and (0, 1): no corner cutting from (0, 0)
+    floor = {"width_m": 30, "height_m": 30, "cell_m": 10, "obstacles": [
+        {"x0": 10, "y0": 0, "x1": 20, "y1": 10},
+        {"x0": 0, "y0": 10, "x1": 10, "y1": 20},
+    ]}
+    doc = make_doc(floor=floor)
+    problems = problems_of(doc)
+    # A (25, 5) and B (25, 25) cannot be reached from S (5, 5)
+    assert sorted(p.path for p in problems) == ["locations[1]", "locations[2]"]
+
+
+@pytest.mark.parametrize("capacity", [0, -1])
+def test_capacity_below_one(make_doc, problems_of, capacity):
+    doc = make_doc(robot={"start": "S", "capacity": capacity})
+    assert f"got {capacity}" in only(problems_of(doc), "robot.capacity").message
+
+
+@pytest.mark.parametrize("v_max", [0, -1.5])
+def test_v_max_not_positive(make_doc, problems_of, v_max):
+    doc = make_doc(robot={"start": "S", "v_max": v_max})
+    assert f"got {v_max}" in only(problems_of(doc), "robot.v_max").message
+
+
+@pytest.mark.parametrize("v_avg", [0, -0.2, 1.31, 5])
+def test_v_avg_outside_zero_to_v_max(make_doc, problems_of, v_avg):
+    doc = make_doc(zones=[{"id": "z1", "x0": 0, "y0": 0, "x1": 10, "y1": 10,
+                           "v_avg": v_avg, "v_maxdelay": 0.2}])
+    p = only(problems_of(doc), "zones[0].v_avg")
+    assert str(v_avg) in p.message
+
+
+def test_v_avg_equal_v_max_is_valid(make_doc, parse):
+    doc = make_doc(robot={"start": "S", "v_max": 1.5},
+                   zones=[{"id": "z1", "x0": 0, "y0": 0, "x1": 10, "y1": 10,
+                           "v_avg": 1.5, "v_maxdelay": 0.2}])
+    assert parse(doc).zones[0].v_avg == 1.5
+
+
+@pytest.mark.parametrize("n", [0, -3, 100_001])
+def test_samples_out_of_range(make_doc, problems_of, n):
+    doc = make_doc(simulation={"samples": n})
+    assert f"got {n}" in only(problems_of(doc), "simulation.samples").message
+
+
+@pytest.mark.parametrize("n", [1, 100_000])
+def test_samples_at_the_bounds_are_valid(make_doc, parse, n):
+    assert parse(make_doc(simulation={"samples": n})).simulation.samples == n
+
+
+def test_goal_both_attempted_and_skipped(make_doc, problems_of):
+    doc = make_doc(constraints={"must_attempt": ["g1"], "must_skip": ["g1"]})
+    p = only(problems_of(doc), "constraints.must_skip[0]")
+    assert "g1" in p.message and "must_attempt" in p.message
+
+
+def test_payload_larger_than_capacity(make_doc, problems_of):
+    doc = make_doc(
+        robot={"start": "S", "capacity": 2, "payload": ["i1", "i2", "i3"]},
+        items=[{"id": f"i{k}", "location": "A"} for k in (1, 2, 3)],
+        goals=[{"id": f"g{k}", "item": f"i{k}", "destination": "B", "t_min": 0, "t_max": 10}
+               for k in (1, 2, 3)],
+    )
+    p = only(problems_of(doc), "robot.payload")
+    assert "3" in p.message and "2" in p.message
+
+
+def test_payload_equal_to_capacity_is_valid(make_doc, parse):
+    doc = make_doc(
+        robot={"start": "S", "capacity": 2, "payload": ["i1", "i2"]},
+        items=[{"id": f"i{k}", "location": "A"} for k in (1, 2)],
+        goals=[{"id": f"g{k}", "item": f"i{k}", "destination": "B", "t_min": 0, "t_max": 10}
+               for k in (1, 2)],
+    )
+    assert parse(doc).robot.payload == ("i1", "i2")
+
+
+def test_unknown_item_in_payload(make_doc, problems_of):
+    doc = make_doc(robot={"start": "S", "payload": ["i9"]})
+    assert "i9" in only(problems_of(doc), "robot.payload[0]").message
+
+
+@pytest.mark.parametrize("dim", ["width_m", "height_m"])
+def test_floor_not_a_multiple_of_the_cell(make_doc, problems_of, dim):
+    floor = {"width_m": 30, "height_m": 30, "cell_m": 10}
+    floor[dim] = 35
+    p = only(problems_of(make_doc(floor=floor)), f"floor.{dim}")
+    assert "35" in p.message and "10" in p.message
+
+
+def test_v_min_above_v_max(make_doc, problems_of):
+    doc = make_doc(robot={"start": "S", "v_max": 1.0}, simulation={"v_min": 1.5})
+    assert "1.5" in only(problems_of(doc), "simulation.v_min").message
+
+
+@pytest.mark.parametrize("where, path", [
+    ("top", "colour"),
+    ("robot", "robot.speed"),
+    ("goal", "goals[0].deadline"),
+])
+def test_unknown_field_rejected(make_doc, problems_of, where, path):
+    doc = make_doc()
+    if where == "top":
+        doc["colour"] = "red"
+    elif where == "robot":
+        doc["robot"]["speed"] = 2
+    else:
+        doc["goals"][0]["deadline"] = 5
+    only(problems_of(doc), path)
+
+
+@pytest.mark.parametrize("value", [math.nan, math.inf, -math.inf])
+def test_non_finite_numbers_rejected(make_doc, problems_of, value):
+    doc = make_doc()
+    doc["goals"][0]["t_max"] = value
+    only(problems_of(doc), "goals[0].t_max")
+
+
+def test_nan_in_floor_rejected(make_doc, problems_of):
+    doc = make_doc(floor={"width_m": math.nan, "height_m": 30, "cell_m": 10})
+    only(problems_of(doc), "floor.width_m")
+
+
+# ---------------------------------------------------------------------------
+# Several problems at once
+
+
+def test_one_problem_per_cross_field_problem(make_doc, problems_of):
+    doc = make_doc()
+    doc["goals"][0].update(t_min=300, t_max=120)  # 1
+    doc["items"].append({"id": "i2", "location": "Q"})  # 2
+    doc["goals"].append({"id": "g2", "item": "i2", "destination": "R",  # 3
+                         "t_min": 0, "t_max": 10})
+    doc["locations"].append({"id": "S", "x": 15, "y": 15})  # 4
+    doc["constraints"] = {"must_skip": ["g7"]}  # 5
+    problems = problems_of(doc)
+    assert sorted(p.path for p in problems) == sorted([
+        "goals[0].t_max", "items[1].location", "goals[1].destination",
+        "locations[3].id", "constraints.must_skip[0]"])
+    err_text = str(ScenarioError(problems))
+    assert "goals[0].t_max: 120 is before t_min 300" in err_text.splitlines()
+
+
+def test_one_problem_per_field_problem(make_doc, problems_of):
+    doc = make_doc(robot={"start": "S", "capacity": 0, "v_max": -1},
+                   simulation={"samples": 0})
+    problems = problems_of(doc)
+    assert sorted(p.path for p in problems) == [
+        "robot.capacity", "robot.v_max", "simulation.samples"]
+
+
+@pytest.mark.xfail(strict=True, reason=(
+    "a field error (here robot.capacity) stops pydantic before the scenario's "
+    "after-validator, so the cross-field problem goals[0].t_max is not reported"))
+def test_field_and_cross_field_problems_reported_together(make_doc, problems_of):
+    doc = make_doc(robot={"start": "S", "capacity": 0})
+    doc["goals"][0].update(t_min=300, t_max=120)
+    problems = problems_of(doc)
+    assert sorted(p.path for p in problems) == ["goals[0].t_max", "robot.capacity"]
+
+
+# ---------------------------------------------------------------------------
+# Defaults and the spec's example
+
+
+MINIMAL = {
+    "locations": [{"id": "L1", "x": 12.5, "y": 12.5}, {"id": "L2", "x": 87.5, "y": 72.5}],
+    "robot": {"start": "L1"},
+    "items": [{"id": "i1", "location": "L1"}],
+    "goals": [{"id": "g1", "item": "i1", "destination": "L2", "t_min": 300, "t_max": 600}],
+    "zones": [{"id": "z1", "x0": 20, "y0": 60, "x1": 80, "y1": 80,
+               "v_avg": 0.4, "v_maxdelay": 0.6}],
+}
+
+
+def test_defaults_of_a_minimal_document():
+    s = parse_scenario(copy.deepcopy(MINIMAL))
+    f = s.floor
+    assert (f.width_m, f.height_m, f.cell_m, tuple(f.obstacles)) == (100, 100, 5, ())
+    assert s.zones[0].p_congested == 1.0
+    r = s.robot
+    assert (r.v_max, r.capacity, r.pick_s, r.place_s, r.start_time, tuple(r.payload)) == \
+        (1.3, 2, 10, 10, 0, ())
+    assert s.items[0].available_at == 0
+    g = s.goals[0]
+    assert (g.importance, g.human_effort, g.min_success) == (1, None, None)
+    assert (tuple(s.constraints.must_attempt), tuple(s.constraints.must_skip)) == ((), ())
+    c = s.cost
+    assert (c.A, c.B, c.human_coef, c.robot_coef, c.min_success) == (1.0, 0.1, 0.01, 1.0, 0.1)
+    sim = s.simulation
+    assert (sim.samples, sim.seed, sim.v_min) == (1000, 0, 0.1)
+    d = s.diversity
+    assert (d.band, d.band_limit, d.count, d.order_weight, d.skip_weight, d.min_diversity) == \
+        (0.25, 1000, 3, 1, 1, 1)
+    assert s.sensitivity.relax_s == 300
+
+
+SPEC_EXAMPLE = {
+    "name": "example workcell",
+    "floor": {"width_m": 100, "height_m": 100, "cell_m": 5,
+              "obstacles": [{"x0": 40, "y0": 20, "x1": 60, "y1": 60}]},
+    "zones": [{"id": "z1", "x0": 20, "y0": 60, "x1": 80, "y1": 80,
+               "v_avg": 0.4, "v_maxdelay": 0.6, "p_congested": 1.0}],
+    "locations": [{"id": "L1", "name": "Inventory A", "x": 12.5, "y": 12.5},
+                  {"id": "L2", "name": "Assembly", "x": 87.5, "y": 72.5}],
+    "robot": {"start": "L1", "v_max": 1.3, "capacity": 2, "pick_s": 10,
+              "place_s": 10, "start_time": 0, "payload": []},
+    "items": [{"id": "i1", "name": "gear", "location": "L1", "available_at": 0}],
+    "goals": [{"id": "g1", "item": "i1", "destination": "L2", "t_min": 300,
+               "t_max": 600, "importance": 1, "human_effort": None,
+               "min_success": None}],
+    "constraints": {"must_attempt": [], "must_skip": []},
+    "cost": {"A": 1.0, "B": 0.1, "human_coef": 0.01, "robot_coef": 1.0,
+             "min_success": 0.1},
+    "simulation": {"samples": 1000, "seed": 0, "v_min": 0.1},
+    "diversity": {"band": 0.25, "band_limit": 1000, "count": 3,
+                  "order_weight": 1, "skip_weight": 1, "min_diversity": 1},
+    "sensitivity": {"relax_s": 300},
+}
+
+
+def test_spec_example_validates():
+    s = parse_scenario(copy.deepcopy(SPEC_EXAMPLE))
+    assert s.name == "example workcell"
+    assert [l.id for l in s.locations] == ["L1", "L2"]
+    assert s.floor.obstacles[0].x1 == 60
+
+
+def test_spec_example_round_trips_through_json():
+    import json
+
+    s = parse_scenario(copy.deepcopy(SPEC_EXAMPLE))
+    again = parse_scenario(json.loads(s.to_json()))
+    assert again == s
