@@ -191,11 +191,11 @@ class ProgressBar(Callbacks):
 
     WIDTH = 24
 
-    def __init__(self, stream: TextIO, *, delay_s: float = PROGRESS_DELAY_S,
-                 interval_s: float = PROGRESS_INTERVAL_S):
+    def __init__(self, stream: TextIO, *, delay_s: Optional[float] = None,
+                 interval_s: Optional[float] = None):
         self.stream = stream
-        self.delay_s = delay_s
-        self.interval_s = interval_s
+        self.delay_s = PROGRESS_DELAY_S if delay_s is None else delay_s
+        self.interval_s = PROGRESS_INTERVAL_S if interval_s is None else interval_s
         self._last = -math.inf
         self._drawn = 0
 
