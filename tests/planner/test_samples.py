@@ -1,0 +1,296 @@
+"""World samples and the leg-time bank T (planning model, section 3).
+
+Most cases use the corridor of conftest.py: five 10 m cells in a row
+(centres x = 5, 15, 25, 35, 45), v_max 2 m/s, S in cell 0, A in cell 2,
+B in cell 4.  A step c -> c' of 10 m takes 10 * (1/v(c) + 1/v(c')) / 2.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import itertools
+import json
+import math
+import os
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from planner.samples import build_world
+from planner.scenario import parse_scenario
+
+S, A, B = 0, 1, 2
+Z999 = 3.29  # two-sided 99.9 %
+
+
+def zone(cells: tuple[int, int], v_avg: float, v_maxdelay: float = 0.0, p: float = 1.0,
+         zid: str = "z") -> dict:
+    """A zone over the corridor cells first..last (by centre)."""
+    first, last = cells
+    return {"id": zid, "x0": first * 10 + 5, "y0": 5, "x1": last * 10 + 5, "y1": 5,
+            "v_avg": v_avg, "v_maxdelay": v_maxdelay, "p_congested": p}
+
+
+def step(v1: float, v2: float, length: float = 10.0) -> float:
+    return length * (1 / v1 + 1 / v2) / 2
+
+
+def wilson(p: float, n: int, z: float = Z999) -> tuple[float, float]:
+    den = 1 + z * z / n
+    centre = (p + z * z / (2 * n)) / den
+    half = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / den
+    return centre - half, centre + half
+
+
+def phi(x: float) -> float:
+    return 0.5 * (1 + math.erf(x / math.sqrt(2)))
+
+
+# ---------------------------------------------------------------------------
+# (a) free flow, (b) hand-computed legs
+
+
+def test_legs_without_zones_take_dist_over_v_max(make_doc):
+    doc = make_doc(floor={"width_m": 30, "height_m": 30, "cell_m": 10,
+                          "obstacles": [{"x0": 10, "y0": 10, "x1": 20, "y1": 30}]},
+                   robot={"start": "S", "v_max": 1.3})
+    doc["locations"].append({"id": "C", "x": 5, "y": 25})
+    w = build_world(parse_scenario(doc))
+    assert w.T.shape == (4, 4, 16)
+    expected = w.dist / 1.3
+    # the hand-checked distance S (0,0) -> C (0,2) is 20 m
+    assert w.dist[0, 3] == pytest.approx(20)
+    for s in range(16):
+        np.testing.assert_allclose(w.T[:, :, s], expected, rtol=1e-12, atol=1e-12)
+
+
+def test_corridor_free_flow_times(corridor_doc):
+    w = build_world(parse_scenario(corridor_doc()))
+    assert w.T[S, A] == pytest.approx(np.full(8, 10.0))
+    assert w.T[S, B] == pytest.approx(np.full(8, 20.0))
+    assert np.all(w.T[B, B] == 0)
+
+
+@pytest.mark.parametrize("cells, leg, expected", [
+    # zone on cell 2 at 0.5 m/s: 5 + 12.5 + 12.5 + 5
+    ((2, 2), (S, B), 5 + step(2, 0.5) + step(0.5, 2) + 5),
+    # the same zone at the end of a leg S -> A: only the last half step
+    ((2, 2), (S, A), 5 + step(2, 0.5)),
+    # zone on cells 1..3: 12.5 + 20 + 20 + 12.5
+    ((1, 3), (S, B), step(2, 0.5) + 2 * step(0.5, 0.5) + step(0.5, 2)),
+    ((1, 3), (B, S), 65.0),
+    # zone on the destination cell 4
+    ((4, 4), (S, B), 15 + step(2, 0.5)),
+])
+def test_hand_computed_leg_through_a_zone(corridor_doc, cells, leg, expected):
+    doc = corridor_doc(zones=[zone(cells, v_avg=0.5)])
+    w = build_world(parse_scenario(doc))
+    np.testing.assert_allclose(w.T[leg], expected, rtol=1e-12)
+
+
+def test_hand_computed_diagonal_step_through_a_zone():
+    doc = {
+        "floor": {"width_m": 20, "height_m": 20, "cell_m": 10},
+        "zones": [{"id": "z", "x0": 10, "y0": 10, "x1": 20, "y1": 20,
+                   "v_avg": 0.5, "v_maxdelay": 0}],
+        "locations": [{"id": "P", "x": 5, "y": 5}, {"id": "Q", "x": 15, "y": 15}],
+        "robot": {"start": "P", "v_max": 2.0},
+        "items": [{"id": "i1", "location": "P"}],
+        "goals": [{"id": "g1", "item": "i1", "destination": "Q", "t_min": 0, "t_max": 9}],
+        "simulation": {"samples": 4},
+    }
+    w = build_world(parse_scenario(doc))
+    np.testing.assert_allclose(w.T[0, 1], step(2, 0.5, 10 * math.sqrt(2)), rtol=1e-12)
+
+
+def test_a_sample_holds_for_the_whole_plan(corridor_doc):
+    # cell speeds persist: S -> A -> B crosses exactly the cells of S -> B,
+    # so in every sample the two legs add up to the direct one
+    doc = corridor_doc(zones=[zone((1, 3), v_avg=0.6, v_maxdelay=0.8, p=0.5)],
+                       simulation={"samples": 400, "seed": 3})
+    T = build_world(parse_scenario(doc)).T
+    assert np.ptp(T[S, B]) > 1  # really random
+    np.testing.assert_allclose(T[S, A] + T[A, B], T[S, B], rtol=1e-12)
+    np.testing.assert_allclose(T[B, S], T[S, B], rtol=1e-12)
+
+
+def test_speeds_are_clipped_to_v_min_and_v_max(corridor_doc):
+    # a wide spread: many draws fall below v_min 0.1 or above v_max 2
+    doc = corridor_doc(zones=[zone((2, 2), v_avg=0.3, v_maxdelay=3.0)],
+                       simulation={"samples": 2000, "v_min": 0.1})
+    T = build_world(parse_scenario(doc)).T[S, B]  # = 15 + 10 / v(cell 2)
+    assert T.min() == pytest.approx(20.0)  # v clipped to v_max
+    assert T.max() == pytest.approx(15 + 10 / 0.1)  # v clipped to v_min
+    assert np.count_nonzero(np.isclose(T, 115)) > 100
+    assert np.count_nonzero(np.isclose(T, 20)) > 100
+
+
+# ---------------------------------------------------------------------------
+# (c) statistics
+
+
+def test_success_matches_the_analytic_probability(corridor_doc):
+    # one zone cell: T = 15 + 10 / v, v = clip(2 - d), d ~ N(1.5, 0.25);
+    # P(T <= 40) = (1 - p) + p * P(v >= 0.4) = 0.5 + 0.5 * Phi((0.5 - 0.4) / 0.25)
+    doc = corridor_doc(zones=[zone((2, 2), v_avg=0.5, v_maxdelay=0.5, p=0.5)],
+                       simulation={"seed": 11})
+    # more samples than a scenario may ask for (100 000): build_world's argument
+    T = build_world(parse_scenario(doc), samples=200_000).T[S, B]
+    n = T.size
+    for thr, expected in [(40.0, 0.5 + 0.5 * phi(0.4)),
+                          (35.0, 0.5 + 0.5 * phi(0.0)),
+                          (20.0, 0.5),  # free flow: exactly the uncongested share
+                          (55.0, 0.5 + 0.5 * phi((0.5 - 0.25) / 0.25))]:
+        p_hat = np.count_nonzero(T <= thr + 1e-9) / n
+        half = Z999 * math.sqrt(expected * (1 - expected) / n)
+        assert abs(p_hat - expected) <= half, (thr, p_hat, expected)
+
+
+@pytest.mark.parametrize("p_congested, free_share", [(0.0, 1.0), (1.0, 0.0)])
+def test_p_congested_extremes(corridor_doc, p_congested, free_share):
+    doc = corridor_doc(zones=[zone((1, 3), v_avg=0.5, v_maxdelay=0.4, p=p_congested)],
+                       simulation={"samples": 500})
+    T = build_world(parse_scenario(doc)).T[S, B]
+    assert np.count_nonzero(np.isclose(T, 20.0)) / T.size == free_share
+
+
+def test_monte_carlo_success_within_confidence_of_a_large_reference(corridor_doc):
+    zones = [zone((1, 3), v_avg=0.5, v_maxdelay=1.0, p=0.5)]
+    threshold = 55.0
+
+    def success(n: int, seed: int) -> float:
+        doc = corridor_doc(zones=zones)
+        T = build_world(parse_scenario(doc), samples=n, seed=seed).T[S, B]
+        return np.count_nonzero(T <= threshold) / n
+
+    p_ref = success(200_000, 987)
+    assert 0.55 < p_ref < 0.95  # a threshold that discriminates
+    ref_half = Z999 * math.sqrt(p_ref * (1 - p_ref) / 200_000)
+    for seed in (0, 1, 2):
+        lo, hi = wilson(success(1000, seed), 1000)
+        assert lo - ref_half <= p_ref <= hi + ref_half, (seed, lo, hi, p_ref)
+
+
+# ---------------------------------------------------------------------------
+# (d) determinism
+
+
+_SCRIPT = """
+import hashlib, json, sys
+from planner.samples import build_world
+from planner.scenario import parse_scenario
+w = build_world(parse_scenario(json.loads(sys.stdin.read())))
+print(hashlib.sha256(w.T.tobytes()).hexdigest(), hashlib.sha256(w.T_lb.tobytes()).hexdigest())
+"""
+
+
+def _bank_doc(make_doc, seed: int) -> dict:
+    doc = make_doc(zones=[
+        {"id": "z1", "x0": 10, "y0": 0, "x1": 30, "y1": 20, "v_avg": 0.5, "v_maxdelay": 0.6,
+         "p_congested": 0.6},
+        {"id": "z2", "x0": 0, "y0": 15, "x1": 20, "y1": 30, "v_avg": 0.3, "v_maxdelay": 0.4,
+         "p_congested": 0.8},
+    ], simulation={"samples": 500, "seed": seed})
+    doc["locations"].append({"id": "C", "x": 5, "y": 25})
+    return doc
+
+
+def _hash_in_subprocess(doc: dict, hashseed: str) -> str:
+    env = dict(os.environ, PYTHONHASHSEED=hashseed, OMP_NUM_THREADS="1")
+    out = subprocess.run([sys.executable, "-c", _SCRIPT], input=json.dumps(doc),
+                         capture_output=True, text=True, env=env, check=True, timeout=60)
+    return out.stdout.strip()
+
+
+def test_bank_is_bit_identical_across_processes(make_doc):
+    doc = _bank_doc(make_doc, seed=5)
+    first = _hash_in_subprocess(doc, "1")
+    second = _hash_in_subprocess(doc, "2")
+    w = build_world(parse_scenario(doc))
+    here = hashlib.sha256(w.T.tobytes()).hexdigest() + " " + hashlib.sha256(w.T_lb.tobytes()).hexdigest()
+    assert first == second == here
+
+
+def test_bank_differs_for_another_seed(make_doc):
+    t5 = build_world(parse_scenario(_bank_doc(make_doc, seed=5))).T
+    t6 = build_world(parse_scenario(_bank_doc(make_doc, seed=6))).T
+    assert t5.tobytes() != t6.tobytes()
+
+
+def test_seed_and_samples_arguments_match_the_scenario(make_doc):
+    doc = _bank_doc(make_doc, seed=7)
+    by_scenario = build_world(parse_scenario(doc)).T
+    doc["simulation"] = {"samples": 3, "seed": 0}
+    by_args = build_world(parse_scenario(doc), samples=500, seed=7).T
+    assert by_args.shape == (4, 4, 500)
+    assert by_args.tobytes() == by_scenario.tobytes()
+
+
+# ---------------------------------------------------------------------------
+# (e) lower bounds
+
+
+def _detour_doc() -> dict:
+    # 5 x 5 cells of 10 m, a slow zone over the middle 3 x 3 cells: the
+    # diagonal between opposite corners crosses it, the way round the edges
+    # through another corner does not
+    return {
+        "floor": {"width_m": 50, "height_m": 50, "cell_m": 10},
+        "zones": [{"id": "z", "x0": 10, "y0": 10, "x1": 40, "y1": 40,
+                   "v_avg": 0.2, "v_maxdelay": 0.2, "p_congested": 0.7}],
+        "locations": [{"id": "SW", "x": 5, "y": 5}, {"id": "NE", "x": 45, "y": 45},
+                      {"id": "SE", "x": 45, "y": 5}, {"id": "NW", "x": 5, "y": 45},
+                      {"id": "S", "x": 25, "y": 5}],
+        "robot": {"start": "SW"},
+        "items": [{"id": "i1", "location": "SW"}],
+        "goals": [{"id": "g1", "item": "i1", "destination": "NE", "t_min": 0, "t_max": 9}],
+        "simulation": {"samples": 200, "seed": 4},
+    }
+
+
+def test_lower_bound_is_at_most_T_and_obeys_the_triangle_inequality():
+    w = build_world(parse_scenario(_detour_doc()))
+    T, L = w.T, w.T_lb
+    assert np.all(L <= T)
+    m = T.shape[0]
+    for a, b, c in itertools.product(range(m), repeat=3):
+        assert np.all(L[a, c] <= L[a, b] + L[b, c] + 1e-9), (a, b, c)
+    assert np.any(L < T - 1e-6)  # the bound is not just T
+
+
+def test_lower_bound_is_the_fastest_chain_of_legs():
+    w = build_world(parse_scenario(_detour_doc()))
+    T, L = w.T, w.T_lb
+    m = T.shape[0]
+    for a, b in itertools.product(range(m), repeat=2):
+        others = [k for k in range(m) if k not in (a, b)]
+        best = T[a, b].copy()
+        for r in range(1, len(others) + 1):
+            for mid in itertools.permutations(others, r):
+                chain = (a, *mid, b)
+                best = np.minimum(best, sum(T[x, y] for x, y in zip(chain, chain[1:])))
+        np.testing.assert_allclose(L[a, b], best, rtol=1e-12, atol=1e-12)
+
+
+# ---------------------------------------------------------------------------
+# (f) overlapping zones
+
+
+@pytest.mark.parametrize("swap", [False, True])
+def test_overlapping_zones_use_the_lowest_speed(corridor_doc, swap):
+    # cell 2 is in both zones (1.0 and 0.5 m/s), cell 3 only in the slow one
+    zones = [zone((2, 2), v_avg=1.0, zid="fast"), zone((2, 3), v_avg=0.5, zid="slow")]
+    if swap:
+        zones.reverse()
+    T = build_world(parse_scenario(corridor_doc(zones=zones))).T[S, B]
+    expected = 5 + step(2, 0.5) + step(0.5, 0.5) + step(0.5, 2)
+    np.testing.assert_allclose(T, expected, rtol=1e-12)
+
+
+def test_an_uncongested_overlapping_zone_does_not_slow_down(corridor_doc):
+    zones = [zone((2, 2), v_avg=1.0, zid="fast"), zone((2, 3), v_avg=0.5, p=0.0, zid="slow")]
+    T = build_world(parse_scenario(corridor_doc(zones=zones))).T[S, B]
+    expected = 5 + step(2, 1.0) + step(1.0, 2) + 5
+    np.testing.assert_allclose(T, expected, rtol=1e-12)
