@@ -43,7 +43,14 @@ ensure_venv() {
     want="$("$VENV/bin/python" -c 'import hashlib, sys; print(hashlib.sha256(open(sys.argv[1], "rb").read()).hexdigest())' "$ROOT/pyproject.toml") $spec"
     if [[ ! -f "$stamp" || "$(cat "$stamp")" != "$want" ]]; then
         echo "installing fetchwise ($spec) into .venv ..." >&2
-        (cd "$ROOT" && "$VENV/bin/python" -m pip install --quiet --disable-pip-version-check -e "$spec")
+        local log="$VENV/pip-install.log"
+        # pip's output goes to a log, shown only when the install fails
+        if ! (cd "$ROOT" && "$VENV/bin/python" -m pip install --disable-pip-version-check \
+                -e "$spec") >"$log" 2>&1; then
+            cat "$log" >&2
+            echo "error: pip install -e '$spec' failed (log: $log)" >&2
+            return 1
+        fi
         echo "$want" >"$stamp"
     fi
 }
