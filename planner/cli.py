@@ -343,7 +343,7 @@ STATUS_TEXT = {
 }
 
 
-def _solve_text(arg: str, inst: Instance, result: SolveResult) -> list[str]:
+def _solve_text(inst: Instance, result: SolveResult) -> list[str]:
     s = inst.scenario
     status = STATUS_TEXT.get(result.status, result.status.value)
     lines = [f"{s.name}: {len(s.goals)} goals, {inst.n_samples:,} samples, "
@@ -399,7 +399,7 @@ def cmd_solve(args: argparse.Namespace, out: TextIO, err: TextIO) -> int:
     if args.json:
         print_json(solve_document(result), out)
     else:
-        out.write("\n".join(_solve_text(args.scenario, inst, result)) + "\n")
+        out.write("\n".join(_solve_text(inst, result)) + "\n")
     return EXIT_INTERRUPTED if interrupt.event.is_set() else EXIT_OK
 
 
