@@ -408,3 +408,15 @@ def test_task_plan_percentiles_under_congestion(corridor_doc):
     assert [place["t_p10"], place["t_p50"], place["t_p90"]] == pytest.approx(
         list(np.percentile(arrival, [10, 50, 90])))
     assert place["success"] == pytest.approx(np.mean(arrival <= 200))
+
+
+def test_plan_object_has_the_keys_of_the_cli_contract(two_goals):
+    ev = evaluate(build(two_goals()), PICK_PLACE)
+    d = ev.to_dict(with_feasibility=True)
+    assert set(d) >= {"attempted", "skipped", "actions", "cost", "human_cost", "robot_cost",
+                      "success", "feasible", "violations"}
+    assert d["attempted"] == ["g1"] and d["skipped"] == ["g2"]
+    assert d["actions"] == [["pick", "g1"], ["place", "g1"]]
+    assert d["cost"] == pytest.approx(d["human_cost"] + d["robot_cost"])
+    assert set(d["success"]) == {"g1", "g2"}
+    assert "feasible" not in ev.to_dict()

@@ -220,6 +220,23 @@ def test_unknown_item_in_payload(make_doc, problems_of):
     assert "i9" in only(problems_of(doc), "robot.payload[0]").message
 
 
+def test_payload_item_listed_twice(make_doc, problems_of):
+    doc = make_doc(robot={"start": "S", "payload": ["i1", "i1"]})
+    assert "i1" in only(problems_of(doc), "robot.payload[1]").message
+
+
+def test_goal_of_a_carried_item_cannot_be_skipped(make_doc, problems_of):
+    doc = make_doc(robot={"start": "S", "payload": ["i1"]}, constraints={"must_skip": ["g1"]})
+    assert "g1" in only(problems_of(doc), "constraints.must_skip[0]").message
+
+
+def test_obstacle_with_reversed_corners(make_doc, problems_of):
+    doc = make_doc(floor={"width_m": 30, "height_m": 30, "cell_m": 10,
+                          "obstacles": [{"x0": 20, "y0": 0, "x1": 12, "y1": 5}]})
+    p = only(problems_of(doc), "floor.obstacles[0]")
+    assert "12" in p.message and "20" in p.message
+
+
 @pytest.mark.parametrize("dim", ["width_m", "height_m"])
 def test_floor_not_a_multiple_of_the_cell(make_doc, problems_of, dim):
     floor = {"width_m": 30, "height_m": 30, "cell_m": 10}
