@@ -259,7 +259,8 @@ def evaluate(inst: Instance, actions: Sequence[Action]) -> Evaluation:
             picked[g] = True
             load += 1
             if load > inst.capacity:
-                violations.append(f"action {k + 1}: load {load} exceeds the capacity {inst.capacity}")
+                violations.append(f"action {k + 1}: picking {gid} makes the load {load}, "
+                                  f"above the capacity {inst.capacity}")
         else:
             if not picked[g] or placed[g]:
                 why = "placed twice" if placed[g] else "placed before it is picked"

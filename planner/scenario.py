@@ -225,19 +225,73 @@ def _problems_from_validation_error(err: ValidationError) -> list[Problem]:
 
 
 def parse_scenario(data: Any) -> Scenario:
-    """Validate a decoded JSON document; raise ScenarioError on problems."""
+    """Validate a decoded JSON document; raise ScenarioError on problems.
+
+    When fields are invalid, the cross-field rules are still checked on a
+    copy in which each invalid field that has a default is left out, so one
+    pass reports the problems of both kinds."""
     try:
         return Scenario.model_validate(data)
     except ValidationError as err:
-        raise ScenarioError(_problems_from_validation_error(err)) from None
+        problems = _problems_from_validation_error(err)
+        more = _cross_field_despite(data, err)
+        seen = {p.path for p in problems}
+        raise ScenarioError(problems + [p for p in more if p.path not in seen]) from None
+
+
+def _cross_field_despite(data: Any, err: ValidationError) -> list[Problem]:
+    if not isinstance(data, dict) or any(e["type"] == "scenario_invalid" for e in err.errors()):
+        return []
+    doc = json.loads(json.dumps(data, default=str))
+    for e in err.errors():
+        loc = e["loc"]
+        if not loc or not _drop_if_defaulted(doc, loc):
+            return []  # a required field is invalid: the rules that span it cannot be checked
+    try:
+        Scenario.model_validate(doc)
+    except ValidationError as err2:
+        out = []
+        for e in err2.errors():
+            if e["type"] == "scenario_invalid":
+                out += [Problem(path, msg) for path, msg in e["ctx"]["problems"]]
+        return out
+    return []
+
+
+def _drop_if_defaulted(doc: Any, loc: tuple[Any, ...]) -> bool:
+    model: Any = Scenario
+    node = doc
+    for k, part in enumerate(loc):
+        last = k == len(loc) - 1
+        if isinstance(part, int):
+            if not isinstance(node, list) or part >= len(node):
+                return False
+            node = node[part]
+            continue
+        fields = getattr(model, "model_fields", None)
+        if fields is None or part not in fields or not isinstance(node, dict):
+            return False
+        info = fields[part]
+        if last:
+            if info.is_required():
+                return False
+            node.pop(part, None)
+            return True
+        node = node.get(part)
+        ann = info.annotation
+        args = getattr(ann, "__args__", ())
+        model = args[0] if args and isinstance(args[0], type) else ann
+    return False
 
 
 def load_scenario(path: str | Path) -> Scenario:
     p = Path(path)
     try:
-        text = p.read_text()
+        text = p.read_text(encoding="utf-8")
     except OSError as e:
         raise ScenarioError([Problem("", f"cannot read {str(p)!r}: {e.strerror}")]) from None
+    except UnicodeDecodeError as e:
+        raise ScenarioError([Problem("", f"{p}: not UTF-8 text (byte {e.start})")]) from None
     try:
         data = json.loads(text)
     except json.JSONDecodeError as e:

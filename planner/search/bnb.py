@@ -378,7 +378,7 @@ class BranchAndBound:
                 lower = min(lower, best_eval.cost)
         return SolveResult(
             status=status, best=best_eval, nodes=nodes, elapsed_s=clock.elapsed(),
-            lower_bound=float(lower) if np.isfinite(lower) else float("nan"),
+            lower_bound=float(lower),  # +inf when proven infeasible
             band=band_evals, first_incumbent_s=first_inc_s,
             dominated=self.stats_dominated, pruned=self.stats_pruned,
         )

@@ -207,9 +207,6 @@ def test_samples_out_of_range_in_the_file(tmp_path, capsys, samples):
     assert f"{path}: simulation.samples" in err and str(samples) in err
 
 
-@pytest.mark.xfail(reason="scenario.py: pydantic skips the cross-field checks while a "
-                          "field is invalid, so samples 0 hides t_max and item problems",
-                   strict=False)
 def test_every_problem_of_a_scenario_is_named_at_once(tmp_path, capsys):
     doc = small_doc(samples=0)
     doc["goals"][2]["t_max"] = doc["goals"][2]["t_min"] - 60

@@ -187,9 +187,6 @@ def test_capacity_counts_the_initial_payload(two_goals):
     assert not ev.feasible and any("capacity" in v for v in ev.violations)
 
 
-@pytest.mark.xfail(strict=True, reason=(
-    "planner/plan.py evaluate: the capacity violation reads 'action 2: load 2 exceeds "
-    "the capacity 1' and does not name the goal whose pick overloads the robot"))
 def test_capacity_violation_names_the_goal(two_goals):
     doc = two_goals(robot={"start": "S", "v_max": 2.0, "capacity": 1})
     ev = evaluate(build(doc), [("pick", "g2"), ("pick", "g1"), ("place", "g1"), ("place", "g2")])

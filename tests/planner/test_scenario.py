@@ -306,9 +306,6 @@ def test_one_problem_per_field_problem(make_doc, problems_of):
         "robot.capacity", "robot.v_max", "simulation.samples"]
 
 
-@pytest.mark.xfail(strict=True, reason=(
-    "a field error (here robot.capacity) stops pydantic before the scenario's "
-    "after-validator, so the cross-field problem goals[0].t_max is not reported"))
 def test_field_and_cross_field_problems_reported_together(make_doc, problems_of):
     doc = make_doc(robot={"start": "S", "capacity": 0})
     doc["goals"][0].update(t_min=300, t_max=120)

@@ -1,0 +1,126 @@
+"""Near-optimal band, diversity (paper eqs. 3 to 5), diverse selection, and
+the difference between two plans (model section 7)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any, Optional, Sequence
+
+from .plan import Evaluation
+from .scenario import Diversity
+
+SUCCESS_TOL = 0.005  # success changes smaller than half a percent are not shown
+
+
+def d1(a: Sequence[str], b: Sequence[str]) -> int:
+    """Eq. 3: sum over goals attempted in both of |pos in a - pos in b|."""
+    pb = {g: k for k, g in enumerate(b)}
+    return sum(abs(k - pb[g]) for k, g in enumerate(a) if g in pb)
+
+
+def d2(skipped_a: Sequence[str], skipped_b: Sequence[str]) -> int:
+    """Eq. 4: goals skipped in one plan but not the other."""
+    return len(set(skipped_a) ^ set(skipped_b))
+
+
+def diversity(a: Evaluation, b: Evaluation, w1: float = 1.0, w2: float = 1.0) -> float:
+    """Eq. 5: D = w1 * D1 + w2 * D2."""
+    return w1 * d1(a.attempted, b.attempted) + w2 * d2(a.skipped, b.skipped)
+
+
+def select_diverse(band: Sequence[Evaluation], div: Diversity) -> list[Evaluation]:
+    """Greedy selection: the optimum first; each round every candidate scores
+    its least D to the plans chosen, the highest score is added (lower cost,
+    then the attempted order, breaking ties); stop at ``count`` plans or when
+    the best score is below ``min_diversity``."""
+    if not band:
+        return []
+    pool = sorted(band, key=lambda p: (p.cost, tuple(p.attempted)))
+    chosen = [pool[0]]
+    rest = pool[1:]
+    score = {id(p): diversity(p, chosen[0], div.order_weight, div.skip_weight) for p in rest}
+    while len(chosen) < div.count and rest:
+        # rest is in (cost, attempted) order: the first of the highest scores
+        # is the cheapest of them
+        best = rest[0]
+        for p in rest[1:]:
+            if score[id(p)] > score[id(best)]:
+                best = p
+        if score[id(best)] < div.min_diversity:
+            break
+        chosen.append(best)
+        rest = [p for p in rest if p is not best]
+        for p in rest:
+            score[id(p)] = min(score[id(p)], diversity(p, best, div.order_weight, div.skip_weight))
+    return chosen
+
+
+def pairwise(plans: Sequence[Evaluation], div: Diversity) -> list[list[float]]:
+    return [[diversity(a, b, div.order_weight, div.skip_weight) for b in plans] for a in plans]
+
+
+# ---------------------------------------------------------------------------
+# Plan comparison
+
+
+@dataclass
+class PlanDiff:
+    """What changes from plan ``a`` to plan ``b``."""
+
+    cost_change: float
+    human_cost_change: float
+    robot_cost_change: float
+    order_moves: list[dict[str, Any]] = field(default_factory=list)  # goal, from, to (1-based)
+    robot_takes: list[str] = field(default_factory=list)  # skipped in a, attempted in b
+    person_takes: list[str] = field(default_factory=list)  # attempted in a, skipped in b
+    success_changes: list[dict[str, Any]] = field(default_factory=list)  # goal, before, after
+
+    @property
+    def same(self) -> bool:
+        return not (self.order_moves or self.robot_takes or self.person_takes
+                    or self.success_changes) and abs(self.cost_change) < 1e-9
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"cost_change": self.cost_change, "human_cost_change": self.human_cost_change,
+                "robot_cost_change": self.robot_cost_change, "order_moves": self.order_moves,
+                "robot_takes": self.robot_takes, "person_takes": self.person_takes,
+                "success_changes": self.success_changes, "same": self.same}
+
+    def lines(self) -> list[str]:
+        """The difference in words, one change a line."""
+        out = []
+        for g in self.robot_takes:
+            out.append(f"robot now does {g}")
+        for g in self.person_takes:
+            out.append(f"{g} goes to the person")
+        for m in self.order_moves:
+            out.append(f"{m['goal']} moves from position {m['from']} to {m['to']}")
+        for c in self.success_changes:
+            out.append(f"success of {c['goal']}: {c['before']:.2f} -> {c['after']:.2f}")
+        sign = "+" if self.cost_change >= 0 else ""
+        out.append(f"cost {sign}{self.cost_change:.1f} (human {self.human_cost_change:+.1f}, "
+                   f"robot {self.robot_cost_change:+.1f})")
+        return out
+
+
+def compare(a: Evaluation, b: Evaluation, goal_ids: Optional[Sequence[str]] = None) -> PlanDiff:
+    ids = list(goal_ids) if goal_ids is not None else list(dict.fromkeys(
+        list(a.success) + list(b.success)))
+    pa = {g: k for k, g in enumerate(a.attempted)}
+    pb = {g: k for k, g in enumerate(b.attempted)}
+    moves = [{"goal": g, "from": pa[g] + 1, "to": pb[g] + 1}
+             for g in a.attempted if g in pb and pa[g] != pb[g]]
+    changes = []
+    for g in ids:
+        before, after = a.success.get(g, 0.0), b.success.get(g, 0.0)
+        if abs(after - before) >= SUCCESS_TOL:
+            changes.append({"goal": g, "before": before, "after": after, "change": after - before})
+    return PlanDiff(
+        cost_change=b.cost - a.cost,
+        human_cost_change=b.human_cost - a.human_cost,
+        robot_cost_change=b.robot_cost - a.robot_cost,
+        order_moves=moves,
+        robot_takes=[g for g in b.attempted if g not in pa],
+        person_takes=[g for g in a.attempted if g not in pb],
+        success_changes=changes,
+    )

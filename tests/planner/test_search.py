@@ -1,0 +1,140 @@
+"""Anytime behaviour, stopping criteria, progress, determinism, infeasibility."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from planner.plan import Instance, evaluate
+from planner.presets import random_scenario
+from planner.scenario import parse_scenario
+from planner.search import (
+    AnyOf,
+    Callbacks,
+    Cancelled,
+    MaxNodes,
+    MaxRuntime,
+    Status,
+    solve,
+)
+
+
+@pytest.fixture(scope="module")
+def big():
+    return Instance.build(random_scenario(15, 3, samples=300, minutes_per_goal=3.0))
+
+
+def test_incumbent_from_the_first_step(big):
+    r = solve(big, node_limit=1)
+    assert r.status == Status.FEASIBLE
+    assert r.best is not None and evaluate(big, r.best.actions).feasible
+    assert r.lower_bound <= r.best.cost + 1e-9
+    assert 0.0 <= r.gap <= 1.0
+
+
+def test_more_nodes_never_give_a_worse_plan(big):
+    costs = [solve(big, node_limit=n).best.cost for n in (1, 30, 300, 3000)]
+    assert all(b <= a + 1e-9 for a, b in zip(costs, costs[1:]))
+    bounds = [solve(big, node_limit=n).lower_bound for n in (1, 300)]
+    assert bounds[0] <= bounds[1] + 1e-9
+
+
+def test_time_limit_stops_with_bound_and_gap(big):
+    r = solve(big, time_limit=0.05)
+    assert r.status in (Status.FEASIBLE, Status.OPTIMAL)
+    assert r.elapsed_s < 2.0
+    assert r.best is not None
+    if r.status == Status.FEASIBLE:
+        assert r.lower_bound <= r.best.cost + 1e-9
+        assert r.gap is not None and r.gap >= 0
+
+
+def test_cancellation_keeps_a_valid_result(big):
+    asked = {"n": 0}
+
+    def requested():
+        asked["n"] += 1
+        return asked["n"] > 3
+
+    r = solve(big, stop=Cancelled(requested))
+    assert r.status == Status.CANCELLED
+    assert r.best is not None and evaluate(big, r.best.actions).feasible
+    r2 = solve(big, stop=AnyOf(MaxRuntime(60), Cancelled(lambda: True)))
+    assert r2.status == Status.CANCELLED
+
+
+def test_progress_is_reported_at_least_twice_a_second():
+    inst = Instance.build(random_scenario(15, 1, samples=1000, minutes_per_goal=3.0))
+    stamps = []
+
+    class Rec(Callbacks):
+        def on_progress(self, p):
+            stamps.append((p.elapsed_s, p.nodes, p.incumbent, p.lower_bound))
+
+    r = solve(inst, callbacks=Rec(), time_limit=1.6)
+    times = [s[0] for s in stamps]
+    assert len(times) >= 3
+    assert times[0] < 0.5
+    assert max(np.diff(times)) <= 0.5
+    assert r.elapsed_s - times[-1] <= 0.5
+    nodes = [s[1] for s in stamps]
+    assert nodes == sorted(nodes)
+    inc = [s[2] for s in stamps if s[2] is not None]
+    assert inc == sorted(inc, reverse=True)
+
+
+def test_same_inputs_same_plan(big):
+    a = solve(big, node_limit=500)
+    b = solve(Instance.build(big.scenario), node_limit=500)
+    assert a.best.actions == b.best.actions
+    assert a.nodes == b.nodes
+    assert a.best.cost == b.best.cost
+
+
+def test_node_limit_criterion_and_runtime_validation():
+    with pytest.raises(ValueError):
+        MaxRuntime(0)
+    with pytest.raises(ValueError):
+        MaxNodes(0)
+
+
+def _two_goal_doc(**goal_updates):
+    doc = {
+        "floor": {"width_m": 60, "height_m": 20, "cell_m": 5},
+        "locations": [{"id": "A", "x": 2.5, "y": 2.5}, {"id": "B", "x": 57.5, "y": 2.5},
+                      {"id": "C", "x": 2.5, "y": 17.5}],
+        "robot": {"start": "A", "capacity": 1},
+        "items": [{"id": "i1", "location": "A"}, {"id": "i2", "location": "C"}],
+        "goals": [{"id": "g1", "item": "i1", "destination": "B", "t_min": 0, "t_max": 100},
+                  {"id": "g2", "item": "i2", "destination": "B", "t_min": 0, "t_max": 100}],
+        "simulation": {"samples": 20},
+    }
+    for gid, upd in goal_updates.items():
+        next(g for g in doc["goals"] if g["id"] == gid).update(upd)
+    return doc
+
+
+def test_each_goal_alone_is_fine_but_not_both():
+    # g1 alone arrives after 62 s, g2 alone after 77 s: either goal alone
+    # arrives in time, but not both
+    doc = _two_goal_doc()
+    doc["constraints"] = {"must_attempt": ["g1", "g2"]}
+    r = solve(parse_scenario(doc))
+    assert r.status == Status.INFEASIBLE and r.best is None
+    inf = r.infeasibility
+    assert set(inf.goals) == {"g1", "g2"}
+    assert any("must_attempt g1" in c for c in inf.constraints)
+    assert any("must_attempt g2" in c for c in inf.constraints) or any("g2" in c for c in inf.constraints)
+    assert inf.best_success["g1"] == 1.0 and inf.best_success["g2"] == 1.0
+    doc["constraints"] = {"must_attempt": ["g1"]}
+    assert solve(parse_scenario(doc)).status == Status.OPTIMAL
+
+
+def test_a_required_goal_that_cannot_reach_its_minimum():
+    doc = _two_goal_doc(g1={"t_max": 30, "min_success": 0.5})
+    doc["constraints"] = {"must_attempt": ["g1"]}
+    r = solve(parse_scenario(doc))
+    assert r.status == Status.INFEASIBLE
+    assert r.infeasibility.best_success == {"g1": 0.0}
+    assert "g1" in r.infeasibility.message and "0.50" in r.infeasibility.message
+    assert r.infeasibility.constraints == ["must_attempt g1", "min_success g1 >= 0.50"]
