@@ -91,7 +91,11 @@ def test_solve_text_shows_status_goals_and_task_plan(capsys):
     for heading in ("Attempted goals", "Skipped goals", "Search", "Task plan"):
         assert heading in out
     assert "human" in out and "robot" in out
-    assert "8:00-20:00" in out  # g3's window of the preset, as minutes:seconds
+    from planner.presets import load_preset
+
+    g3 = load_preset(PRESET).goal("g3")
+    mmss = lambda t: f"{int(t) // 60}:{int(t) % 60:02d}"
+    assert f"{mmss(g3.t_min)}-{mmss(g3.t_max)}" in out  # g3's window, as minutes:seconds
     assert err == ""  # stderr is not a terminal here
 
 
