@@ -22,6 +22,7 @@ PLACE = "place"
 Action = tuple[str, str]
 
 EPS = 1e-9
+SUCCESS_TOL = 0.005  # success changes smaller than half a percent are not shown
 
 
 class PlanError(ScenarioError):

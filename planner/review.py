@@ -6,10 +6,9 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from typing import Any, Optional, Sequence
 
-from .plan import Evaluation
-from .scenario import Diversity
-
-SUCCESS_TOL = 0.005  # success changes smaller than half a percent are not shown
+from .plan import SUCCESS_TOL, Evaluation, Instance
+from .scenario import Diversity, Scenario
+from .search import Callbacks, SolveResult, solve
 
 
 def d1(a: Sequence[str], b: Sequence[str]) -> int:
@@ -124,3 +123,70 @@ def compare(a: Evaluation, b: Evaluation, goal_ids: Optional[Sequence[str]] = No
         person_takes=[g for g in a.attempted if g not in pb],
         success_changes=changes,
     )
+
+
+# ---------------------------------------------------------------------------
+# The full review a person decides on
+
+
+@dataclass
+class Review:
+    """Everything the robot presents for one revision of the constraints."""
+
+    result: SolveResult  # the optimum (with the band)
+    diverse: list[Evaluation]  # the optimum first
+    diversity_matrix: list[list[float]]
+    diffs: list[PlanDiff]  # diverse[k] against the optimum
+    sensitivity: Optional[Any] = None  # SensitivityReport
+    skipped: list[Any] = field(default_factory=list)  # Counterfactual per skipped goal
+    elapsed_s: float = 0.0
+
+    @property
+    def best(self) -> Optional[Evaluation]:
+        return self.result.best
+
+    def to_dict(self) -> dict[str, Any]:
+        r = self.result
+        return {
+            "status": r.status.value,
+            "best": r.best.to_dict() if r.best else None,
+            "diverse": [p.to_dict() for p in self.diverse],
+            "diversity": self.diversity_matrix,
+            "diffs": [d.to_dict() for d in self.diffs],
+            "band_size": len(r.band),
+            "stats": r.stats(),
+            "infeasibility": r.infeasibility.to_dict() if r.infeasibility else None,
+            "sensitivity": self.sensitivity.to_dict() if self.sensitivity is not None else None,
+            "skipped": [c.to_dict() for c in self.skipped],
+            "elapsed_s": self.elapsed_s,
+        }
+
+
+def diverse_plans(result: SolveResult, div: Diversity) -> list[Evaluation]:
+    return select_diverse(result.band or ([result.best] if result.best else []), div)
+
+
+def review(problem: Instance | Scenario, *, workers: Optional[int] = None,
+           time_limit: Optional[float] = None, callbacks: Optional[Callbacks] = None,
+           with_sensitivity: bool = True, with_skipped: bool = True) -> Review:
+    """Optimum and band, diverse plans, the deadline sensitivity table and why
+    each skipped goal was skipped; the re-solves run in ``workers`` processes."""
+    import time
+
+    from .sensitivity import counterfactuals_from, relax_tasks, require_tasks, run_tasks, sensitivity_from
+
+    t0 = time.monotonic()
+    inst = problem if isinstance(problem, Instance) else Instance.build(problem)
+    div = inst.scenario.diversity
+    result = solve(inst, time_limit=time_limit, callbacks=callbacks, collect_band=True)
+    diverse = diverse_plans(result, div)
+    rt = relax_tasks(inst) if with_sensitivity and result.best is not None else []
+    qt = require_tasks(inst, result) if with_skipped else []
+    solved = run_tasks(inst, rt + qt, workers=workers, time_limit=time_limit)
+    sens = sensitivity_from(inst, result, rt, solved[:len(rt)]) if rt else None
+    skipped = counterfactuals_from(result, qt, solved[len(rt):])
+    best = diverse[0] if diverse else None
+    return Review(
+        result=result, diverse=diverse, diversity_matrix=pairwise(diverse, div),
+        diffs=[compare(best, p, inst.goal_ids) for p in diverse] if best else [],
+        sensitivity=sens, skipped=skipped, elapsed_s=time.monotonic() - t0)

@@ -14,8 +14,7 @@ from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass, field
 from typing import Any, Optional, Sequence
 
-from .plan import Evaluation, Instance
-from .review import SUCCESS_TOL
+from .plan import SUCCESS_TOL, Evaluation, Instance
 from .scenario import replace_goal
 from .search import SolveResult, solve
 
@@ -112,28 +111,38 @@ def reduction(base: Optional[float], relaxed: Optional[float]) -> Optional[float
     return (base - relaxed) / base * 100.0
 
 
+def relax_tasks(inst: Instance) -> list[tuple]:
+    """One re-solve per goal not in must_skip: its t_max raised by relax_s."""
+    s = inst.scenario
+    relax = s.sensitivity.relax_s
+    return [("relax", g.id, g.t_max + relax) for g in s.goals
+            if g.id not in s.constraints.must_skip]
+
+
 def sensitivity(inst: Instance, base: Optional[SolveResult] = None, *,
                 workers: Optional[int] = None, time_limit: Optional[float] = None) -> SensitivityReport:
     """Relax each goal's deadline by ``sensitivity.relax_s`` (every goal not in
     must_skip) and solve again exactly on the same samples."""
-    s = inst.scenario
     if base is None:
         base = solve(inst, time_limit=time_limit)
-    relax = s.sensitivity.relax_s
-    goals = [g for g in s.goals if g.id not in s.constraints.must_skip]
-    tasks = [("relax", g.id, g.t_max + relax) for g in goals]
-    results = run_tasks(inst, tasks, workers=workers, time_limit=time_limit)
+    tasks = relax_tasks(inst)
+    return sensitivity_from(inst, base, tasks, run_tasks(inst, tasks, workers=workers,
+                                                         time_limit=time_limit))
+
+
+def sensitivity_from(inst: Instance, base: SolveResult, tasks: Sequence[tuple],
+                     results: Sequence[SolveResult]) -> SensitivityReport:
     base_cost = base.best.cost if base.best is not None else None
     rows = []
-    for g, r in zip(goals, results):
+    for (_, gid, t_max), r in zip(tasks, results):
         cost = r.best.cost if r.best is not None else None
         red = reduction(base_cost, cost)
         if red is not None and abs(red) < 1e-9:
             red = 0.0
         changed = (r.best is None) != (base.best is None) or (
             r.best is not None and base.best is not None and r.best.actions != base.best.actions)
-        rows.append(SensitivityRow(g.id, g.t_max + relax, cost, red, changed, r.status.value, r.best))
-    return SensitivityReport(base_cost, relax, rows)
+        rows.append(SensitivityRow(gid, t_max, cost, red, changed, r.status.value, r.best))
+    return SensitivityReport(base_cost, inst.scenario.sensitivity.relax_s, rows)
 
 
 # ---------------------------------------------------------------------------
@@ -167,13 +176,24 @@ def counterfactuals(inst: Instance, base: SolveResult, *, workers: Optional[int]
                     time_limit: Optional[float] = None) -> list[Counterfactual]:
     """For each goal the optimum skips (and the person has not taken over):
     solve with that goal required, and say what it costs and who pays."""
+    tasks = require_tasks(inst, base)
+    return counterfactuals_from(base, tasks, run_tasks(inst, tasks, workers=workers,
+                                                       time_limit=time_limit))
+
+
+def require_tasks(inst: Instance, base: SolveResult) -> list[tuple]:
+    """One re-solve per goal the optimum skips (not taken over by the person)."""
     if base.best is None:
         return []
-    s = inst.scenario
-    skipped = [g for g in base.best.skipped if g not in s.constraints.must_skip]
-    results = run_tasks(inst, [("require", g, None) for g in skipped], workers=workers,
-                        time_limit=time_limit)
-    return [explain_skip(base.best, g, r) for g, r in zip(skipped, results)]
+    skip = inst.scenario.constraints.must_skip
+    return [("require", g, None) for g in base.best.skipped if g not in skip]
+
+
+def counterfactuals_from(base: SolveResult, tasks: Sequence[tuple],
+                         results: Sequence[SolveResult]) -> list[Counterfactual]:
+    if base.best is None:
+        return []
+    return [explain_skip(base.best, gid, r) for (_, gid, _), r in zip(tasks, results)]
 
 
 def explain_skip(best: Evaluation, gid: str, r: SolveResult) -> Counterfactual:

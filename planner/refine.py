@@ -1,0 +1,271 @@
+"""The four human inputs (paper Table I, model section 9) and the refinement
+history.
+
+Each input is a pure function from a scenario's constraints to new ones:
+
+=====  ==================================  =====================================
+x1     increase a goal's deadline          ``t_max(g) = t2`` (t2 >= t_min)
+x2     the robot must do a goal            g into must_attempt (out of must_skip)
+x3     the robot may skip a goal           g into must_skip (out of must_attempt)
+x4     a goal's minimum success            ``min_success(g) = delta`` in [0, 1]
+=====  ==================================  =====================================
+
+A batch of inputs makes one revision.  Revisions are never overwritten:
+undoing is a new revision too.
+"""
+
+from __future__ import annotations
+
+import re
+from dataclasses import dataclass, field
+from typing import Any, Literal, Optional, Sequence
+
+from pydantic import BaseModel, ConfigDict, Field
+
+from .scenario import Problem, Scenario, ScenarioError, revalidate
+
+KINDS = {
+    "x1": "increase goal's upper bound deadline",
+    "x2": "robot must complete goal",
+    "x3": "robot can skip goal",
+    "x4": "set goal's minimum probability of success",
+}
+
+
+class HumanInput(BaseModel):
+    """One input: ``kind`` x1..x4, the goal, and its value where it has one
+    (``t_max`` in seconds for x1, ``min_success`` for x4)."""
+
+    model_config = ConfigDict(frozen=True, extra="forbid", allow_inf_nan=False)
+
+    kind: Literal["x1", "x2", "x3", "x4"]
+    goal: str = Field(min_length=1)
+    t_max: Optional[float] = None
+    min_success: Optional[float] = None
+
+    def describe(self) -> str:
+        if self.kind == "x1":
+            return f"x1({self.goal}, t_max {_mmss(self.t_max)})"
+        if self.kind == "x4":
+            return f"x4({self.goal}, min success {self.min_success:g})"
+        return f"{self.kind}({self.goal})"
+
+
+def relax_deadline(goal: str, t_max: float) -> HumanInput:
+    return HumanInput(kind="x1", goal=goal, t_max=t_max)
+
+
+def require(goal: str) -> HumanInput:
+    return HumanInput(kind="x2", goal=goal)
+
+
+def allow_skip(goal: str) -> HumanInput:
+    return HumanInput(kind="x3", goal=goal)
+
+
+def set_min_success(goal: str, delta: float) -> HumanInput:
+    return HumanInput(kind="x4", goal=goal, min_success=delta)
+
+
+def _mmss(t: Optional[float]) -> str:
+    if t is None:
+        return "?"
+    t = int(round(t))
+    return f"{t // 60}:{t % 60:02d}"
+
+
+def check_inputs(scenario: Scenario, inputs: Sequence[HumanInput]) -> list[Problem]:
+    """Every problem with a batch of inputs, each naming the input and value."""
+    out: list[Problem] = []
+    goals = {g.id: g for g in scenario.goals}
+    payload_goal = {g.id for g in scenario.goals if g.item in scenario.robot.payload}
+    forced: dict[str, set[str]] = {}
+    for k, inp in enumerate(inputs):
+        where = f"inputs[{k}]"
+        g = goals.get(inp.goal)
+        if g is None:
+            out.append(Problem(f"{where}.goal", f"unknown goal {inp.goal!r}"))
+            continue
+        if inp.kind == "x1":
+            if inp.t_max is None:
+                out.append(Problem(f"{where}.t_max", f"x1 needs the new deadline for {inp.goal}"))
+            elif inp.t_max < g.t_min:
+                out.append(Problem(f"{where}.t_max",
+                                   f"{_num(inp.t_max)} is before t_min {_num(g.t_min)} of {inp.goal}"))
+        elif inp.kind == "x4":
+            if inp.min_success is None:
+                out.append(Problem(f"{where}.min_success", f"x4 needs the minimum success for {inp.goal}"))
+            elif not 0.0 <= inp.min_success <= 1.0:
+                out.append(Problem(f"{where}.min_success",
+                                   f"{_num(inp.min_success)} is outside 0 to 1"))
+        else:
+            forced.setdefault(inp.goal, set()).add(inp.kind)
+            if inp.kind == "x3" and inp.goal in payload_goal:
+                out.append(Problem(f"{where}.goal",
+                                   f"{inp.goal}'s item {g.item!r} is already on the robot: "
+                                   "the robot has to deliver it"))
+    for gid, kinds in forced.items():
+        if kinds == {"x2", "x3"}:
+            out.append(Problem("inputs", f"goal {gid!r} is forced both ways (x2 and x3)"))
+    return out
+
+
+def _num(v: float) -> str:
+    return str(int(v)) if float(v).is_integer() else f"{v:g}"
+
+
+def apply_inputs(scenario: Scenario, inputs: Sequence[HumanInput]) -> Scenario:
+    """The scenario with the inputs applied in order (validated); the input
+    scenario is not changed."""
+    problems = check_inputs(scenario, inputs)
+    if problems:
+        raise ScenarioError(problems)
+    goals = {g.id: g for g in scenario.goals}
+    must = list(scenario.constraints.must_attempt)
+    skip = list(scenario.constraints.must_skip)
+    for inp in inputs:
+        if inp.kind == "x1":
+            goals[inp.goal] = goals[inp.goal].model_copy(update={"t_max": float(inp.t_max)})
+        elif inp.kind == "x4":
+            goals[inp.goal] = goals[inp.goal].model_copy(update={"min_success": float(inp.min_success)})
+        elif inp.kind == "x2":
+            skip = [g for g in skip if g != inp.goal]
+            if inp.goal not in must:
+                must.append(inp.goal)
+        else:
+            must = [g for g in must if g != inp.goal]
+            if inp.goal not in skip:
+                skip.append(inp.goal)
+    cons = scenario.constraints.model_copy(update={"must_attempt": tuple(must), "must_skip": tuple(skip)})
+    return revalidate(scenario.model_copy(update={
+        "goals": tuple(goals[g.id] for g in scenario.goals), "constraints": cons}))
+
+
+def apply_input(scenario: Scenario, inp: HumanInput) -> Scenario:
+    return apply_inputs(scenario, [inp])
+
+
+# ---------------------------------------------------------------------------
+# Commands typed by a person (the command-line loop)
+
+_TIME = re.compile(r"^(\+)?(\d+(?:\.\d+)?)(?::(\d{1,2}))?$")
+
+
+def parse_time(text: str, current: float) -> float:
+    """``1500`` (seconds), ``25:00`` (minutes:seconds), ``+300`` or ``+5:00``
+    (added to the current deadline)."""
+    m = _TIME.match(text.strip())
+    if not m:
+        raise ValueError(f"{text!r} is not a time (seconds, m:ss, +seconds or +m:ss)")
+    rel, a, b = m.groups()
+    value = float(a) * 60 + int(b) if b is not None else float(a)
+    return current + value if rel else value
+
+
+def parse_command(scenario: Scenario, line: str) -> list[HumanInput]:
+    """``x1 g3 25:00``, ``x2 g3``, ``x3 g4 g6``, ``x4 g3 0.9``; several
+    separated by ``;`` make one revision."""
+    out: list[HumanInput] = []
+    goals = {g.id: g for g in scenario.goals}
+    for part in [p.strip() for p in line.split(";") if p.strip()]:
+        words = part.split()
+        kind = words[0].lower()
+        args = words[1:]
+        if kind not in KINDS:
+            raise ScenarioError([Problem("input", f"unknown input {words[0]!r}: use x1, x2, x3 or x4")])
+        if kind in ("x2", "x3"):
+            if not args:
+                raise ScenarioError([Problem("input", f"{kind} needs at least one goal")])
+            out += [HumanInput(kind=kind, goal=g) for g in args]
+        else:
+            if len(args) != 2:
+                what = "a goal and a deadline" if kind == "x1" else "a goal and a probability"
+                raise ScenarioError([Problem("input", f"{kind} needs {what}, e.g. "
+                                             + ("x1 g3 25:00" if kind == "x1" else "x4 g3 0.9"))])
+            gid, value = args
+            try:
+                if kind == "x1":
+                    cur = goals[gid].t_max if gid in goals else 0.0
+                    out.append(HumanInput(kind="x1", goal=gid, t_max=parse_time(value, cur)))
+                else:
+                    out.append(HumanInput(kind="x4", goal=gid, min_success=float(value)))
+            except ValueError as e:
+                raise ScenarioError([Problem("input", str(e) if kind == "x1"
+                                             else f"{value!r} is not a probability")]) from None
+    if not out:
+        raise ScenarioError([Problem("input", "no input given")])
+    return out
+
+
+# ---------------------------------------------------------------------------
+# The refinement history
+
+
+@dataclass(frozen=True)
+class Revision:
+    number: int  # 0 is the scenario as given
+    scenario: Scenario
+    inputs: tuple[HumanInput, ...] = ()
+    parent: Optional[int] = None  # the revision the inputs were applied to
+    undo_of: Optional[int] = None  # set when this revision undoes that one
+
+    def describe(self) -> str:
+        if self.number == 0:
+            return "revision 0: as given"
+        if self.undo_of is not None:
+            return f"revision {self.number}: undo revision {self.undo_of}"
+        return f"revision {self.number}: " + ", ".join(i.describe() for i in self.inputs)
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"number": self.number, "parent": self.parent, "undo_of": self.undo_of,
+                "inputs": [i.model_dump(exclude_none=True) for i in self.inputs],
+                "description": self.describe(),
+                "constraints": self.scenario.constraints.model_dump(mode="json"),
+                "goals": [g.model_dump(mode="json") for g in self.scenario.goals]}
+
+
+@dataclass
+class History:
+    """Append-only list of revisions; ``current`` is the newest."""
+
+    revisions: list[Revision] = field(default_factory=list)
+    _stack: list[int] = field(default_factory=list)
+    approved: Optional[dict[str, Any]] = None
+
+    @classmethod
+    def start(cls, scenario: Scenario) -> "History":
+        return cls([Revision(0, scenario)], [0])
+
+    @property
+    def current(self) -> Revision:
+        return self.revisions[-1]
+
+    def add(self, inputs: Sequence[HumanInput]) -> Revision:
+        cur = self.current
+        rev = Revision(len(self.revisions), apply_inputs(cur.scenario, inputs), tuple(inputs),
+                       parent=cur.number)
+        self.revisions.append(rev)
+        self._stack.append(rev.number)
+        return rev
+
+    def can_undo(self) -> bool:
+        return len(self._stack) > 1
+
+    def undo(self) -> Revision:
+        """A new revision with the constraints from before the last input."""
+        if not self.can_undo():
+            raise ScenarioError([Problem("undo", "nothing to undo: this is the scenario as given")])
+        undone = self._stack.pop()
+        back = self.revisions[self._stack[-1]]
+        rev = Revision(len(self.revisions), back.scenario, (), parent=self.current.number,
+                       undo_of=undone)
+        self.revisions.append(rev)
+        self._stack[-1] = rev.number
+        return rev
+
+    def approve(self, plan: dict[str, Any], *, choice: int = 1) -> dict[str, Any]:
+        self.approved = {"revision": self.current.number, "choice": choice, "plan": plan}
+        return self.approved
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"approved": self.approved, "revisions": [r.to_dict() for r in self.revisions]}
