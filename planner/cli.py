@@ -1,4 +1,5 @@
-"""The command line: ``fetchwise solve | evaluate | samples | presets | schema``.
+"""The command line: ``fetchwise solve | review | sensitivity | refine |
+evaluate | samples | presets | schema``.
 
 The JSON printed with ``--json`` is a contract for other tools (planning
 model, section 11): keys may be added, never renamed.
@@ -6,7 +7,14 @@ model, section 11): keys may be added, never renamed.
 Exit status: 0 on success (an infeasible problem is a successful answer),
 2 on invalid input (the validation messages go to stderr, one line per
 problem, prefixed by the scenario argument) and on usage errors, 130 when a
-solve is interrupted with Ctrl-C (the best plan so far is still printed).
+command is interrupted with Ctrl-C (``solve`` still prints the best plan so
+far, ``refine`` the revisions so far).
+
+``refine`` talks with a person on one stream and prints one JSON document at
+the end: with ``--out FILE`` the conversation is on stdout and the document
+goes to FILE; without it the conversation is on stderr and the document on
+stdout.  It reads standard input line by line, so it can be driven through a
+pipe (each line read is then echoed after the prompt).
 
 Wherever a SCENARIO is expected, a preset name (``fetchwise presets``) may
 be given instead of a file, as long as no file of that name exists.
@@ -15,20 +23,25 @@ be given instead of a file, as long as no file of that name exists.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import math
 import os
 import signal
 import sys
+import textwrap
 import threading
 from pathlib import Path
 from typing import Any, Iterable, Optional, Sequence, TextIO
 
 import numpy as np
 
-from .plan import Evaluation, Instance, evaluate, parse_actions, task_plan
+from .plan import Evaluation, Instance, evaluate, is_close, parse_actions, task_plan
 from .presets import ASSIGNMENTS, load_preset, preset_names
+from .refine import KINDS, History, Revision, parse_command
+from .review import PlanDiff, Review, compare, diverse_plans, pairwise, review
 from .scenario import (
+    Diversity,
     Problem,
     Scenario,
     ScenarioError,
@@ -37,6 +50,7 @@ from .scenario import (
     scenario_schema,
 )
 from .search import Callbacks, Cancelled, Progress, SolveResult, Status, solve
+from .sensitivity import SensitivityReport, sensitivity
 
 EXIT_OK = 0
 EXIT_INPUT = 2
@@ -343,26 +357,268 @@ STATUS_TEXT = {
 }
 
 
-def _solve_text(inst: Instance, result: SolveResult) -> list[str]:
+def _solve_text(inst: Instance, result: SolveResult,
+                diverse: Sequence[Evaluation] = ()) -> list[str]:
     s = inst.scenario
     status = STATUS_TEXT.get(result.status, result.status.value)
     lines = [f"{s.name}: {len(s.goals)} goals, {inst.n_samples:,} samples, "
              f"seed {s.simulation.seed}",
              f"status: {status}", ""]
     if result.infeasibility is not None:
-        inf = result.infeasibility
-        lines += ["Why no plan exists", f"  {inf.message}"]
-        lines += [f"  - {c}" for c in inf.constraints]
-        if inf.best_success:
-            lines += table(["goal", "best success"],
-                           [[g, fmt_prob(p)] for g, p in inf.best_success.items()],
-                           right=(1,))
-        lines.append("")
+        lines += _infeasibility_lines(result) + [""]
     if result.best is not None:
         lines += _plan_lines(inst, result.best) + [""]
+    if diverse:
+        lines += _diverse_brief_lines(inst, result, diverse) + [""]
     lines += _stats_lines(result)
     if result.best is not None:
         lines += [""] + _task_plan_lines(inst, result.best)
+    return lines
+
+
+def _infeasibility_lines(result: SolveResult) -> list[str]:
+    inf = result.infeasibility
+    if inf is None:
+        return []
+    lines = ["Why no plan exists", f"  {inf.message}"]
+    lines += [f"  - {c}" for c in inf.constraints]
+    if inf.best_success:
+        lines += table(["goal", "best success"],
+                       [[g, fmt_prob(p)] for g, p in inf.best_success.items()],
+                       right=(1,))
+    return lines
+
+
+# ---------------------------------------------------------------------------
+# Diverse plans, deadline sensitivity and the review a person decides on
+
+
+def best_first(plans: Sequence[Evaluation], best: Optional[Evaluation]) -> list[Evaluation]:
+    """The diverse plans with the search's optimum ``best`` first.
+
+    ``select_diverse`` starts from the cheapest plan of the band in (cost,
+    attempted order) order; when two plans tie at the optimum, that can be
+    another plan than the search's.  Both are optimal, but the contract says
+    the best comes first and the sensitivity and skipped-goal reports are
+    made against the search's plan, so it takes the first place (replacing
+    the tied plan when it was not among those chosen)."""
+    plans = list(plans)
+    if best is None or not plans or plans[0].key() == best.key():
+        return plans
+    rest = [p for p in plans if p.key() != best.key()]
+    if len(rest) == len(plans) and is_close(plans[0].cost, best.cost):
+        rest = rest[1:]
+    return [best] + rest
+
+
+def normalized(rv: Review, inst: Instance) -> Review:
+    """The review with its diverse plans in ``best_first`` order (the matrix
+    and the differences recomputed when the order changes)."""
+    plans = best_first(rv.diverse, rv.best)
+    if [id(p) for p in plans] == [id(p) for p in rv.diverse]:
+        return rv
+    div = inst.scenario.diversity
+    return dataclasses.replace(rv, diverse=plans, diversity_matrix=pairwise(plans, div),
+                               diffs=[compare(plans[0], p, inst.goal_ids) for p in plans])
+
+
+def run_review(inst: Instance, *, workers: Optional[int] = None,
+               time_limit: Optional[float] = None, bar: Optional[ProgressBar] = None) -> Review:
+    try:
+        rv = review(inst, workers=workers, time_limit=time_limit, callbacks=bar)
+    finally:
+        if bar is not None:
+            bar.close()
+    return normalized(rv, inst)
+
+
+def _fmt_d(x: float) -> str:
+    return f"{x:g}" if math.isfinite(x) else "inf"
+
+
+def _fmt_reduction(x: Optional[float]) -> str:
+    return "-" if x is None else f"{x:.1f}%"
+
+
+def _plan_cell(p: Evaluation, gid: str) -> str:
+    """A goal in one plan: its place in the attempted order and its success
+    (``2. 0.94``), or ``skip``."""
+    if gid in p.attempted:
+        return f"{p.attempted.index(gid) + 1}. {p.success.get(gid, 0.0):.2f}"
+    return "skip"
+
+
+def _goal_rule(inst: Instance, g: int) -> str:
+    if inst.must_attempt[g]:
+        return "robot"
+    if inst.must_skip[g]:
+        return "person"
+    if inst.in_payload[g]:
+        return "on board"
+    return ""
+
+
+def _side_by_side_lines(inst: Instance, plans: Sequence[Evaluation]) -> list[str]:
+    s = inst.scenario
+    lead = ["", "window", "min", "rule"]
+    headers = lead + [f"Plan {k}" for k in range(1, len(plans) + 1)]
+    pad = [""] * (len(lead) - 1)
+    rows = [["cost"] + pad + [fmt_num(p.cost) for p in plans],
+            ["human part"] + pad + [fmt_num(p.human_cost) for p in plans],
+            ["robot part"] + pad + [fmt_num(p.robot_cost) for p in plans]]
+    for g, goal in enumerate(s.goals):
+        rows.append([goal.id, fmt_window(goal.t_min, goal.t_max),
+                     f"{float(inst.min_success[g]):.2f}", _goal_rule(inst, g)]
+                    + [_plan_cell(p, goal.id) for p in plans])
+    return table(headers, rows, right=tuple(range(len(lead), len(headers))))
+
+
+def _diversity_lines(matrix: Sequence[Sequence[float]], div: Diversity) -> list[str]:
+    n = len(matrix)
+    lines = [f"Diversity D = {div.order_weight:g} x D1 (order) + "
+             f"{div.skip_weight:g} x D2 (skipped goals)"]
+    rows = [[f"Plan {i}"] + [_fmt_d(v) for v in row] for i, row in enumerate(matrix, 1)]
+    return lines + table(["D"] + [f"Plan {k}" for k in range(1, n + 1)], rows,
+                         right=tuple(range(1, n + 1)))
+
+
+def _band_text(result: SolveResult, n_shown: int, div: Diversity) -> str:
+    n = len(result.band)
+    return (f"{n} plan{'s' if n != 1 else ''} within {fmt_pct(div.band, 0)} of the optimum, "
+            f"{n_shown} diverse plan{'s' if n_shown != 1 else ''} shown")
+
+
+def _diverse_brief_lines(inst: Instance, result: SolveResult,
+                         plans: Sequence[Evaluation]) -> list[str]:
+    """A line per diverse plan (``fetchwise solve``)."""
+    div = inst.scenario.diversity
+    first = plans[0]
+    rows = []
+    for k, p in enumerate(plans, 1):
+        extra = "" if k == 1 else f"+{fmt_pct((p.cost - first.cost) / first.cost if first.cost else 0.0)}"
+        rows.append([k, fmt_num(p.cost), extra,
+                     _fmt_d(pairwise([first, p], div)[0][1]),
+                     " ".join(p.attempted) or "-", " ".join(p.skipped) or "-"])
+    lines = [f"Diverse plans ({_band_text(result, len(plans), div)})"]
+    return lines + table(["plan", "cost", "", "D to 1", "attempted, in place order", "skipped"],
+                         rows, right=(0, 1, 2, 3))
+
+
+def _diff_brief(d: PlanDiff) -> str:
+    parts = []
+    if d.robot_takes:
+        parts.append("robot does " + ", ".join(d.robot_takes))
+    if d.person_takes:
+        parts.append("person does " + ", ".join(d.person_takes))
+    if d.order_moves:
+        parts.append("new order")
+    return "; ".join(parts) or "other pick order"
+
+
+def _sensitivity_change(inst: Instance, row: Any, base: Optional[Evaluation]) -> str:
+    if row.plan is None:
+        text = "no plan"
+    elif not row.plan_changed:
+        text = "same plan"
+    elif base is None:
+        text = "a plan exists"
+    else:
+        text = _diff_brief(compare(base, row.plan, inst.goal_ids))
+        if row.cost is not None and is_close(row.cost, base.cost):
+            text += " (same cost)"
+    if row.status != Status.OPTIMAL.value:
+        text += f" ({row.status})"
+    return text
+
+
+def _sensitivity_lines(inst: Instance, rep: SensitivityReport,
+                       base: Optional[Evaluation]) -> list[str]:
+    """The paper's Table II, and the goals whose deadline matters most."""
+    s = inst.scenario
+    goals = {g.id: g for g in s.goals}
+    lines = [f"Deadline sensitivity: each deadline {fmt_mmss(rep.relax_s)} later, solved again "
+             f"(optimum {fmt_num(rep.base_cost)})"]
+    rows = [[r.goal, f"{fmt_mmss(goals[r.goal].t_max)} -> {fmt_mmss(r.relaxed_t_max)}",
+             fmt_num(r.cost), _fmt_reduction(r.reduction_pct),
+             _sensitivity_change(inst, r, base)] for r in rep.rows]
+    if rows:
+        lines += table(["goal", "deadline", "relaxed optimum", "reduction", "plan"], rows,
+                       right=(2, 3))
+    else:
+        lines.append("  no goal to relax")
+    not_relaxed = [g for g in s.constraints.must_skip if g in goals]
+    if not_relaxed:
+        lines.append("  not relaxed (the person does them, must_skip): " + ", ".join(not_relaxed))
+    if rep.base_cost is None:
+        opened = [r.goal for r in rep.rows if r.plan is not None]
+        lines.append("  a plan exists once the deadline is relaxed of: " + ", ".join(opened)
+                     if opened else "  no single relaxed deadline makes a plan possible")
+        return lines
+    top = [r for r in rep.ranked() if (r.reduction_pct or 0.0) >= 0.05][:3]
+    if top:
+        lines.append("  a later deadline saves most for: " + ", ".join(
+            f"{r.goal} ({_fmt_reduction(r.reduction_pct)})" for r in top))
+    else:
+        lines.append("  no single later deadline lowers the cost")
+    return lines
+
+
+def _skipped_lines(inst: Instance, rv: Review) -> list[str]:
+    best = rv.diverse[0] if rv.diverse else None
+    if best is None:
+        return []
+    lines = ["Why Plan 1 skips goals"]
+    if not best.skipped:
+        return lines + ["  it skips none: the robot attempts every goal"]
+    why = {c.goal: c for c in rv.skipped}
+    for gid in best.skipped:
+        c = why.get(gid)
+        if c is not None:
+            lines.append(f"  {gid}: {c.reason}")
+            if c.drops:
+                lines.append("      success drops: " + ", ".join(
+                    f"{d['goal']} {d['before']:.2f} -> {d['after']:.2f}" for d in c.drops))
+        elif inst.must_skip[inst.goal_index(gid)]:
+            lines.append(f"  {gid}: the person does it (must_skip)")
+        else:
+            lines.append(f"  {gid}: not examined")
+    return lines
+
+
+def review_lines(inst: Instance, rv: Review, *, full: bool = True) -> list[str]:
+    """The report a person decides on; ``full`` adds how each alternative
+    differs from Plan 1 and the search statistics."""
+    s = inst.scenario
+    div = s.diversity
+    r = rv.result
+    lines = [f"{s.name}: {len(s.goals)} goals, {inst.n_samples:,} samples, "
+             f"seed {s.simulation.seed}",
+             f"status: {STATUS_TEXT.get(r.status, r.status.value)}", ""]
+    if r.infeasibility is not None:
+        lines += _infeasibility_lines(r) + [""]
+    if rv.diverse:
+        lines.append(f"Plans ({_band_text(r, len(rv.diverse), div)}); Plan 1 is the optimum")
+        lines.append("  per goal: place in the attempted order and success probability, "
+                     "or skip (the person does it)")
+        lines += _side_by_side_lines(inst, rv.diverse) + [""]
+        if len(rv.diverse) > 1:
+            lines += _diversity_lines(rv.diversity_matrix, div) + [""]
+            if full:
+                for k, d in enumerate(rv.diffs[1:], 2):
+                    lines.append(f"Plan {k} against Plan 1")
+                    lines += [f"  - {line}" for line in d.lines()]
+                    lines.append("")
+    if rv.sensitivity is not None:
+        lines += _sensitivity_lines(inst, rv.sensitivity, r.best) + [""]
+    skipped = _skipped_lines(inst, rv)
+    if skipped:
+        lines += skipped + [""]
+    if full:
+        st = r.stats()
+        lines.append(f"search: {st['nodes']:,} nodes in {st['elapsed_s']:.2f} s; "
+                     f"whole review {rv.elapsed_s:.2f} s")
+    while lines and lines[-1] == "":
+        lines.pop()
     return lines
 
 
@@ -370,14 +626,17 @@ def _solve_text(inst: Instance, result: SolveResult) -> list[str]:
 # Commands
 
 
-def solve_document(result: SolveResult) -> dict[str, Any]:
+def solve_document(result: SolveResult, div: Optional[Diversity] = None,
+                   diverse: Optional[Sequence[Evaluation]] = None) -> dict[str, Any]:
     """The JSON object of ``fetchwise solve --json`` (section 11)."""
-    best = result.best.to_dict() if result.best is not None else None
+    if diverse is None:
+        diverse = best_first(diverse_plans(result, div or Diversity()), result.best)
     return {
         "status": result.status.value,
-        "best": best,
-        "diverse": [best] if best is not None else [],
+        "best": result.best.to_dict() if result.best is not None else None,
+        "diverse": [p.to_dict() for p in diverse],
         "band_size": len(result.band),
+        "diversity": pairwise(diverse, div or Diversity()),
         "stats": result.stats(),
         "infeasibility": result.infeasibility.to_dict() if result.infeasibility else None,
     }
@@ -392,15 +651,303 @@ def cmd_solve(args: argparse.Namespace, out: TextIO, err: TextIO) -> int:
         try:
             result = solve(inst, time_limit=args.time_limit, node_limit=args.node_limit,
                            stop=Cancelled(interrupt.event.is_set), callbacks=bar,
-                           collect_band=False)
+                           collect_band=True)
         finally:
             if bar is not None:
                 bar.close()
+    diverse = best_first(diverse_plans(result, scenario.diversity), result.best)
     if args.json:
-        print_json(solve_document(result), out)
+        print_json(solve_document(result, scenario.diversity, diverse), out)
     else:
-        out.write("\n".join(_solve_text(inst, result)) + "\n")
+        out.write("\n".join(_solve_text(inst, result, diverse)) + "\n")
     return EXIT_INTERRUPTED if interrupt.event.is_set() else EXIT_OK
+
+
+def _bar(args: argparse.Namespace, err: TextIO) -> Optional[ProgressBar]:
+    return ProgressBar(err) if not args.json and err.isatty() else None
+
+
+def cmd_review(args: argparse.Namespace, out: TextIO, err: TextIO) -> int:
+    scenario = load(args.scenario, samples=args.samples, seed=args.seed)
+    inst = build(args.scenario, scenario)
+    rv = run_review(inst, workers=args.workers, time_limit=args.time_limit, bar=_bar(args, err))
+    if args.json:
+        print_json(rv.to_dict(), out)
+    else:
+        out.write("\n".join(review_lines(inst, rv)) + "\n")
+    return EXIT_OK
+
+
+def sensitivity_document(base: SolveResult, rep: SensitivityReport) -> dict[str, Any]:
+    """The JSON object of ``fetchwise sensitivity --json`` (section 11)."""
+    return {"status": base.status.value, **rep.to_dict(),
+            "best": base.best.to_dict() if base.best is not None else None,
+            "infeasibility": base.infeasibility.to_dict() if base.infeasibility else None}
+
+
+def cmd_sensitivity(args: argparse.Namespace, out: TextIO, err: TextIO) -> int:
+    scenario = load(args.scenario, samples=args.samples, seed=args.seed)
+    inst = build(args.scenario, scenario)
+    bar = _bar(args, err)
+    try:
+        # with the band, as in review: the same optimum when several tie
+        base = solve(inst, time_limit=args.time_limit, callbacks=bar, collect_band=True)
+    finally:
+        if bar is not None:
+            bar.close()
+    rep = sensitivity(inst, base, workers=args.workers, time_limit=args.time_limit)
+    if args.json:
+        print_json(sensitivity_document(base, rep), out)
+        return EXIT_OK
+    lines = [f"{scenario.name}: {len(scenario.goals)} goals, {inst.n_samples:,} samples, "
+             f"seed {scenario.simulation.seed}",
+             f"status: {STATUS_TEXT.get(base.status, base.status.value)}", ""]
+    if base.infeasibility is not None:
+        lines += _infeasibility_lines(base) + [""]
+    lines += _sensitivity_lines(inst, rep, base.best)
+    out.write("\n".join(lines) + "\n")
+    return EXIT_OK
+
+
+# ---------------------------------------------------------------------------
+# fetchwise refine: the paper's Fig. 4 loop
+
+PROMPT = "refine> "
+
+REFINE_HELP = """\
+Inputs (several separated by ';' make one revision, e.g. x2 g3; x3 g4 g6):
+  x1 GOAL TIME   increase goal's upper bound deadline: TIME in seconds (1500),
+                 m:ss (25:00), or +seconds / +m:ss added to the current deadline
+  x2 GOAL...     robot must complete the goal(s)
+  x3 GOAL...     robot can skip the goal(s): the person takes them over
+  x4 GOAL P      set goal's minimum probability of success, P from 0 to 1
+Commands:
+  undo           back to the constraints before the last input (a new revision)
+  approve [K]    approve Plan K of the current revision (default 1) and finish
+  show           the full review of the current revision again
+  history        the revisions so far
+  help           this text
+  quit           finish without approving (also end of input)"""
+
+
+class RefineSession:
+    """Reads one line at a time from ``stdin`` and writes the report to
+    ``text``; every input or undo is a new revision, planned again on the
+    same world samples."""
+
+    def __init__(self, inst: Instance, *, text: TextIO, stdin: Optional[TextIO],
+                 workers: Optional[int] = None, time_limit: Optional[float] = None):
+        self.inst0 = inst
+        self.text = text
+        self.stdin = stdin
+        self.workers = workers
+        self.time_limit = time_limit
+        self.history = History.start(inst.scenario)
+        self.insts: dict[int, Instance] = {}
+        self.reviews: dict[int, Review] = {}
+        self.echo = stdin is not None and not _isatty(stdin)
+
+    # -- output
+
+    def say(self, *lines: str) -> None:
+        self.text.write("\n".join(lines) + "\n")
+        self.text.flush()
+
+    def problems(self, e: ScenarioError) -> None:
+        self.say(*[f"  error: {p}" for p in _problems(e)],
+                 "  nothing changed; type help for the inputs")
+
+    @property
+    def current(self) -> Revision:
+        return self.history.current
+
+    @property
+    def review(self) -> Review:
+        return self.reviews[self.current.number]
+
+    def plan(self, rev: Revision) -> Review:
+        inst = self.inst0 if rev.number == 0 else self.inst0.with_scenario(rev.scenario)
+        self.insts[rev.number] = inst
+        rv = run_review(inst, workers=self.workers, time_limit=self.time_limit)
+        self.reviews[rev.number] = rv
+        return rv
+
+    def show(self, *, full: bool = False) -> None:
+        inst = self.insts[self.current.number]
+        self.say(*review_lines(inst, self.review, full=full))
+        if self.review.best is None:
+            self.say("", "No plan to approve in this revision: undo, or give another input.")
+
+    # -- the loop
+
+    def run(self) -> Optional[dict[str, Any]]:
+        """The approved document, or None when the person quits."""
+        self.say(self.current.describe())
+        self.plan(self.current)
+        self.show()
+        self.say("", "Type an input (x1..x4), undo, approve [K], show, history, help or quit.")
+        while True:
+            self.text.write(PROMPT)
+            self.text.flush()
+            line = self.stdin.readline() if self.stdin is not None else ""
+            if not line:
+                self.say("", "end of input: no plan approved")
+                return None
+            line = line.strip()
+            if self.echo:
+                self.say(line)
+            if not line:
+                continue
+            words = line.split()
+            word = words[0].lower()
+            if word in ("quit", "exit", "q"):
+                self.say("no plan approved")
+                return None
+            if word in ("help", "?"):
+                self.say(REFINE_HELP)
+            elif word == "show":
+                self.show(full=True)
+            elif word == "history":
+                self.say(*self.history_lines())
+            elif word == "undo":
+                self.step(None, line)
+            elif word == "approve":
+                done = self.approve(words[1:])
+                if done is not None:
+                    return done
+            elif word in KINDS or ";" in line:
+                self.step(line, line)
+            else:
+                self.say(f"  unknown command {words[0]!r}: inputs are x1, x2, x3, x4; "
+                         "commands undo, approve [K], show, history, help, quit")
+
+    def step(self, command: Optional[str], line: str) -> None:
+        """Apply one input line (or undo when ``command`` is None), re-plan,
+        and show what changed."""
+        before = self.current
+        try:
+            if command is None:
+                if line.split()[1:]:
+                    self.say("  undo takes no arguments")
+                    return
+                rev = self.history.undo()
+            else:
+                rev = self.history.add(parse_command(before.scenario, command))
+        except ScenarioError as e:
+            self.problems(e)
+            return
+        self.say(rev.describe(), "planning ...")
+        rv = self.plan(rev)
+        old = self.reviews[before.number].diverse
+        new = rv.diverse
+        head = f"Best plan, revision {before.number} -> revision {rev.number}"
+        if old and new:
+            d = compare(old[0], new[0], self.inst0.goal_ids)
+            self.say(head, *([f"  - {x}" for x in d.lines()] if not d.same
+                             else ["  - unchanged"]))
+        elif new:
+            self.say(head, "  - a plan exists again", f"  - cost {fmt_num(new[0].cost)}")
+        elif old:
+            self.say(head, "  - no feasible plan any more (see below)")
+        else:
+            self.say(head, "  - still no feasible plan")
+        self.say("")
+        self.show()
+
+    def approve(self, words: Sequence[str]) -> Optional[dict[str, Any]]:
+        rv = self.review
+        n = self.current.number
+        if rv.best is None or not rv.diverse:
+            self.say(f"  revision {n} has no feasible plan: nothing to approve; "
+                     "undo, or give another input")
+            return None
+        if len(words) > 1 or (words and not words[0].isdigit()):
+            self.say(f"  approve takes one plan number, 1 to {len(rv.diverse)}")
+            return None
+        k = int(words[0]) if words else 1
+        if not 1 <= k <= len(rv.diverse):
+            self.say(f"  there is no Plan {k}: revision {n} shows Plan 1 to {len(rv.diverse)}")
+            return None
+        plan = rv.diverse[k - 1]
+        inst = self.insts[n]
+        approved = dict(self.history.approve(plan.to_dict(), choice=k))
+        approved["task_plan"] = task_plan(inst, plan.actions)
+        doc = self.history.to_dict()
+        doc["approved"] = approved
+        self.say(f"approved Plan {k} of revision {n}: cost {fmt_num(plan.cost)} = human "
+                 f"{fmt_num(plan.human_cost)} + robot {fmt_num(plan.robot_cost)}", "")
+        self.say(*_task_plan_lines(inst, plan))
+        return doc
+
+    def history_lines(self) -> list[str]:
+        rows = []
+        for rev in self.history.revisions:
+            rv = self.reviews.get(rev.number)
+            best = rv.diverse[0] if rv is not None and rv.diverse else None
+            what = rev.describe().split(": ", 1)[-1]
+            rows.append(["*" if rev.number == self.current.number else "", rev.number,
+                         "-" if rev.parent is None else rev.parent, what,
+                         fmt_num(best.cost) if best else "-",
+                         rv.result.status.value if rv is not None else "-"])
+        return table(["", "revision", "from", "change", "Plan 1 cost", "status"], rows,
+                     right=(1, 2, 4))
+
+    def unapproved(self) -> dict[str, Any]:
+        doc = self.history.to_dict()
+        doc["approved"] = None
+        return doc
+
+
+def _isatty(stream: Any) -> bool:
+    try:
+        return bool(stream.isatty())
+    except (AttributeError, ValueError):
+        return False
+
+
+def _check_writable(arg: str) -> Path:
+    target = Path(arg)
+    parent = target.parent if str(target.parent) else Path(".")
+    if target.is_dir():
+        raise InputError(arg, ["cannot write: it is a directory"])
+    if not parent.is_dir():
+        raise InputError(arg, [f"cannot write: no such directory {str(parent)!r}"])
+    if not os.access(parent, os.W_OK) or (target.exists() and not os.access(target, os.W_OK)):
+        raise InputError(arg, ["cannot write: permission denied"])
+    return target
+
+
+def cmd_refine(args: argparse.Namespace, out: TextIO, err: TextIO) -> int:
+    target = _check_writable(args.out) if args.out else None
+    scenario = load(args.scenario, samples=args.samples, seed=args.seed)
+    inst = build(args.scenario, scenario)
+    # with --out the conversation is on stdout and the JSON in the file;
+    # without, the conversation is on stderr and the JSON on stdout
+    text = out if target is not None else err
+    session = RefineSession(inst, text=text, stdin=sys.stdin, workers=args.workers,
+                            time_limit=args.time_limit)
+    status = EXIT_OK
+    try:
+        doc = session.run()
+    except KeyboardInterrupt:
+        text.write("\ninterrupted: no plan approved\n")
+        doc, status = None, EXIT_INTERRUPTED
+    if doc is None:
+        doc = session.unapproved()
+    if target is None:
+        print_json(doc, out)
+        return status
+    try:
+        with target.open("w") as f:
+            print_json(doc, f)
+    except OSError as e:  # checked before the session, so rare: keep the answer
+        InputError(args.out, [f"cannot write: {e.strerror or e}; "
+                              "the document follows on stdout"]).report(err)
+        print_json(doc, out)
+        return EXIT_INPUT
+    text.write(f"wrote {target}" + (" (approved plan and revisions)" if doc["approved"]
+                                    else " (revisions, no plan approved)") + "\n")
+    return status
 
 
 def cmd_evaluate(args: argparse.Namespace, out: TextIO, err: TextIO) -> int:
@@ -500,13 +1047,19 @@ def _add_simulation(p: argparse.ArgumentParser) -> None:
     p.add_argument("--seed", type=int, metavar="S", help="override simulation.seed")
 
 
+def _add_workers(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--workers", type=_positive_int, metavar="K",
+                   help="processes for the re-solves (default: one per CPU, at most one "
+                        "per re-solve)")
+
+
 def make_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="fetchwise",
         description="Fetchwise: goal assignment for a mobile manipulator, "
                     "planned exactly on sampled congestion.",
         epilog="Exit status: 0 success (an infeasible problem is an answer too), "
-               "2 invalid input or usage, 130 solve interrupted.")
+               "2 invalid input or usage, 130 interrupted.")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
 
     p = sub.add_parser("solve", help="find the least-cost feasible plan",
@@ -522,6 +1075,49 @@ def make_parser() -> argparse.ArgumentParser:
                    help="draw the progress bar on stderr even when it is not a terminal "
                         "(or with --json)")
     p.set_defaults(func=cmd_solve)
+
+    p = sub.add_parser("review", help="diverse plans, sensitivity and skipped goals",
+                       description="The report a person decides on: the diverse plans of "
+                                   "the near-optimal band side by side, how each differs "
+                                   "from the optimum, the deadline sensitivity table and "
+                                   "why the skipped goals are skipped.")
+    _add_scenario(p)
+    p.add_argument("--json", action="store_true", help="print one JSON object")
+    _add_simulation(p)
+    _add_workers(p)
+    p.add_argument("--time-limit", type=_positive_float, metavar="SECONDS",
+                   help="limit each solve of the review")
+    p.set_defaults(func=cmd_review)
+
+    p = sub.add_parser("sensitivity", help="deadline sensitivity table (paper Table II)",
+                       description="Relax each goal's deadline (every goal not in "
+                                   "must_skip) by sensitivity.relax_s and solve again on the "
+                                   "same samples: the relaxed optimum and the cost reduction.")
+    _add_scenario(p)
+    p.add_argument("--json", action="store_true", help="print one JSON object")
+    _add_simulation(p)
+    _add_workers(p)
+    p.add_argument("--time-limit", type=_positive_float, metavar="SECONDS",
+                   help="limit each solve")
+    p.set_defaults(func=cmd_sensitivity)
+
+    p = sub.add_parser("refine", help="refine the plan with inputs x1..x4, then approve one",
+                       description=textwrap.fill(
+                           "The refinement loop (paper Fig. 4): shows the review, reads "
+                           "inputs and commands from standard input one line at a time, "
+                           "re-plans each revision on the same samples, and ends with "
+                           "approve [K] or quit. Prints the approved plan and the revision "
+                           "history as JSON: to --out FILE (the conversation on stdout), "
+                           "or to stdout (the conversation on stderr).", 78),
+                       formatter_class=argparse.RawDescriptionHelpFormatter,
+                       epilog=REFINE_HELP)
+    _add_scenario(p)
+    p.add_argument("--out", metavar="FILE", help="write the JSON document to FILE")
+    _add_simulation(p)
+    _add_workers(p)
+    p.add_argument("--time-limit", type=_positive_float, metavar="SECONDS",
+                   help="limit each solve of each review")
+    p.set_defaults(func=cmd_refine)
 
     p = sub.add_parser("evaluate", help="evaluate a given plan",
                        description="Evaluate one plan (a list of actions) on the world samples.")

@@ -23,7 +23,7 @@ from planner.search import Progress
 
 PRESET = "case-mixed"
 FAST = ["--samples", "200"]
-SOLVE_KEYS = {"status", "best", "diverse", "band_size", "stats", "infeasibility"}
+SOLVE_KEYS = {"status", "best", "diverse", "band_size", "diversity", "stats", "infeasibility"}
 PLAN_KEYS = {"attempted", "skipped", "actions", "cost", "human_cost", "robot_cost", "success"}
 STATS_KEYS = {"nodes", "elapsed_s", "lower_bound", "gap"}
 STATUSES = {"optimal", "feasible", "infeasible", "cancelled"}
