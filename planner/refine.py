@@ -229,12 +229,14 @@ class History:
     """Append-only list of revisions; ``current`` is the newest."""
 
     revisions: list[Revision] = field(default_factory=list)
-    _stack: list[int] = field(default_factory=list)
+    # the states undo walks back through: (revision holding the state, the
+    # revision whose inputs made it)
+    _stack: list[tuple[int, int]] = field(default_factory=list)
     approved: Optional[dict[str, Any]] = None
 
     @classmethod
     def start(cls, scenario: Scenario) -> "History":
-        return cls([Revision(0, scenario)], [0])
+        return cls([Revision(0, scenario)], [(0, 0)])
 
     @property
     def current(self) -> Revision:
@@ -245,7 +247,7 @@ class History:
         rev = Revision(len(self.revisions), apply_inputs(cur.scenario, inputs), tuple(inputs),
                        parent=cur.number)
         self.revisions.append(rev)
-        self._stack.append(rev.number)
+        self._stack.append((rev.number, rev.number))
         return rev
 
     def can_undo(self) -> bool:
@@ -255,12 +257,12 @@ class History:
         """A new revision with the constraints from before the last input."""
         if not self.can_undo():
             raise ScenarioError([Problem("undo", "nothing to undo: this is the scenario as given")])
-        undone = self._stack.pop()
-        back = self.revisions[self._stack[-1]]
-        rev = Revision(len(self.revisions), back.scenario, (), parent=self.current.number,
-                       undo_of=undone)
+        _, undone = self._stack.pop()
+        state, origin = self._stack[-1]
+        rev = Revision(len(self.revisions), self.revisions[state].scenario, (),
+                       parent=self.current.number, undo_of=undone)
         self.revisions.append(rev)
-        self._stack[-1] = rev.number
+        self._stack[-1] = (rev.number, origin)
         return rev
 
     def approve(self, plan: dict[str, Any], *, choice: int = 1) -> dict[str, Any]:
