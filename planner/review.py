@@ -9,6 +9,7 @@ from typing import Any, Optional, Sequence
 from .plan import SUCCESS_TOL, Evaluation, Instance
 from .scenario import Diversity, Scenario
 from .search import Callbacks, SolveResult, solve
+from .search.stop import Clock
 
 
 def d1(a: Sequence[str], b: Sequence[str]) -> int:
@@ -171,11 +172,9 @@ def review(problem: Instance | Scenario, *, workers: Optional[int] = None,
            with_sensitivity: bool = True, with_skipped: bool = True) -> Review:
     """Optimum and band, diverse plans, the deadline sensitivity table and why
     each skipped goal was skipped; the re-solves run in ``workers`` processes."""
-    import time
-
     from .sensitivity import counterfactuals_from, relax_tasks, require_tasks, run_tasks, sensitivity_from
 
-    t0 = time.monotonic()
+    clock = Clock()
     inst = problem if isinstance(problem, Instance) else Instance.build(problem)
     div = inst.scenario.diversity
     result = solve(inst, time_limit=time_limit, callbacks=callbacks, collect_band=True)
@@ -189,4 +188,4 @@ def review(problem: Instance | Scenario, *, workers: Optional[int] = None,
     return Review(
         result=result, diverse=diverse, diversity_matrix=pairwise(diverse, div),
         diffs=[compare(best, p, inst.goal_ids) for p in diverse] if best else [],
-        sensitivity=sens, skipped=skipped, elapsed_s=time.monotonic() - t0)
+        sensitivity=sens, skipped=skipped, elapsed_s=clock.elapsed())
