@@ -46,7 +46,8 @@ def load_preset(name: str) -> Scenario:
 
 
 def random_document(n_goals: int, seed: int, *, samples: int = 1000, capacity: int = 2,
-                    minutes_per_goal: float = 4.0) -> dict[str, Any]:
+                    minutes_per_goal: float = 4.0,
+                    window_minutes: tuple[float, float] = (3.0, 10.0)) -> dict[str, Any]:
     """n goals with random items, destinations and windows on the workcell.
 
     Windows are spread over a horizon of ``minutes_per_goal`` per goal, so
@@ -58,7 +59,7 @@ def random_document(n_goals: int, seed: int, *, samples: int = 1000, capacity: i
     items, goals = [], []
     for k in range(1, n_goals + 1):
         src, dst = rng.choice(len(locs), size=2, replace=False)
-        width = float(rng.uniform(3, 10)) * 60.0
+        width = float(rng.uniform(*window_minutes)) * 60.0
         t_min = float(rng.uniform(0, max(horizon - width, 1.0)))
         items.append({"id": f"i{k}", "name": f"item {k}", "location": locs[src]})
         goals.append({"id": f"g{k}", "item": f"i{k}", "destination": locs[dst],

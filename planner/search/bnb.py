@@ -152,6 +152,16 @@ class BranchAndBound:
         self.base = float(self.skipc[skip].sum())  # must-skip goals always cost this
         self.allowed = [g for g in range(G) if not skip[g]]
         self.dist = dist
+        # the same, as plain Python lists for the per-node loop
+        self.Q = np.concatenate([self.Qplace, self.Qpick], axis=1)  # (m, 2G, N)
+        self.inv_n = 1.0 / self.N
+        self._skipc = self.skipc.tolist()
+        self._rw = self.rw.tolist()
+        self._ms = self.ms.tolist()
+        self._must = self.must.tolist()
+        self._pick_lb = self.pick_lb.tolist()
+        self._place_lb_carried = self.place_lb_carried.tolist()
+        self._place_lb_open = self.place_lb_open.tolist()
         self.stats_dominated = 0
         self.stats_pruned = 0
 
@@ -159,26 +169,29 @@ class BranchAndBound:
     def bound(self, loc: int, t: np.ndarray, picked: int, placed: int, accrued: float) -> Optional[float]:
         """Lower bound on every complete plan below the node, or None when no
         feasible plan is below it."""
+        # success bound of every goal as carried (rows 0..G-1) and as open
+        # (rows G..2G-1) in one comparison, then a plain loop over the goals
+        P = (np.count_nonzero(t <= self.Q[loc], axis=1) * self.inv_n).tolist()
+        G = self.G
         lb = accrued + self.base
-        carried = [g for g in self.allowed if (picked >> g) & 1 and not (placed >> g) & 1]
-        open_ = [g for g in self.allowed if not (picked >> g) & 1]
-        N = self.N
-        if carried:
-            P = np.count_nonzero(t <= self.Qplace[loc, carried], axis=1) / N
-            if np.any(P < self.ms[carried]):
-                return None
-            lb += float(np.dot(self.skipc[carried], 1.0 - P)
-                        + np.dot(self.rw[carried], self.place_lb_carried[carried, loc]))
-        if open_:
-            P = np.count_nonzero(t <= self.Qpick[loc, open_], axis=1) / N
-            sk = self.skipc[open_]
-            att = sk * (1.0 - P) + self.rw[open_] * (self.pick_lb[open_, loc] + self.place_lb_open[open_])
-            dead = P < self.ms[open_]
-            must = self.must[open_]
-            if np.any(dead & must):
-                return None
-            val = np.where(dead, sk, np.where(must, att, np.minimum(sk, att)))
-            lb += float(val.sum())
+        skipc, rw, ms, must = self._skipc, self._rw, self._ms, self._must
+        for g in self.allowed:
+            if (picked >> g) & 1:
+                if (placed >> g) & 1:
+                    continue
+                p = P[g]
+                if p < ms[g]:
+                    return None
+                lb += skipc[g] * (1.0 - p) + rw[g] * self._place_lb_carried[g][loc]
+            else:
+                p = P[G + g]
+                if p < ms[g]:
+                    if must[g]:
+                        return None
+                    lb += skipc[g]
+                    continue
+                att = skipc[g] * (1.0 - p) + rw[g] * (self._pick_lb[g][loc] + self._place_lb_open[g])
+                lb += att if must[g] or att < skipc[g] else skipc[g]
         return lb
 
     def complete_cost(self, node: _Node) -> Optional[float]:
@@ -260,11 +273,11 @@ class BranchAndBound:
                 dom[key] = [node]
                 return False
             for other in lst:
-                if other.accrued <= acc and not other.dead and np.all(other.t <= t):
+                if other.accrued <= acc and not other.dead and (other.t <= t).all():
                     return True
             keep = []
             for other in lst:
-                if node.accrued <= other.accrued + 1e-12 and np.all(t <= other.t):
+                if node.accrued <= other.accrued + 1e-12 and (t <= other.t).all():
                     other.dead = True
                 else:
                     keep.append(other)
