@@ -171,7 +171,7 @@ class BranchAndBound:
         feasible plan is below it."""
         # success bound of every goal as carried (rows 0..G-1) and as open
         # (rows G..2G-1) in one comparison, then a plain loop over the goals
-        P = (np.count_nonzero(t <= self.Q[loc], axis=1) * self.inv_n).tolist()
+        P = ((t <= self.Q[loc]).sum(axis=1) * self.inv_n).tolist()
         G = self.G
         lb = accrued + self.base
         skipc, rw, ms, must = self._skipc, self._rw, self._ms, self._must
