@@ -43,6 +43,7 @@ from .stop import (
 REPORT_EVERY_S = 0.25  # progress reports: at least twice a second
 CHECK_EVERY = 8  # expansions between looks at the clock and the criteria
 DOMINANCE_LIST = 24  # entries kept per dominance key (more: no check; still exact)
+MAX_OPEN_BYTES = 6 * 2**30  # open nodes' time vectors: stop (with the gap) beyond this
 
 
 class _Node:
@@ -110,8 +111,9 @@ class _Band:
 
 
 class BranchAndBound:
-    def __init__(self, inst: Instance):
+    def __init__(self, inst: Instance, max_open_bytes: int = MAX_OPEN_BYTES):
         self.inst = inst
+        self.max_open_bytes = max_open_bytes
         G = inst.n_goals
         self.G = G
         self.N = inst.n_samples
@@ -300,6 +302,7 @@ class BranchAndBound:
             self._seed(incumbent_actions, offer)
 
         status = None
+        stopped_by: Optional[str] = None
         last_report = -1.0
         cb.on_progress(progress())
         while open_heap:
@@ -311,7 +314,11 @@ class BranchAndBound:
                         cancelled = isinstance(stop, Cancelled) or (
                             isinstance(stop, AnyOf) and stop.cancelled(pr))
                         status = Status.CANCELLED if cancelled else None
+                        stopped_by = "cancelled" if cancelled else "limit"
                         break
+                if len(open_heap) * self.N * 8 > self.max_open_bytes:
+                    stopped_by = "memory"
+                    break
                 if el - last_report >= REPORT_EVERY_S:
                     last_report = el
                     cb.on_progress(progress())
@@ -392,7 +399,7 @@ class BranchAndBound:
         return SolveResult(
             status=status, best=best_eval, nodes=nodes, elapsed_s=clock.elapsed(),
             lower_bound=float(lower),  # +inf when proven infeasible
-            band=band_evals, first_incumbent_s=first_inc_s,
+            band=band_evals, first_incumbent_s=first_inc_s, stopped_by=stopped_by,
             dominated=self.stats_dominated, pruned=self.stats_pruned,
         )
 

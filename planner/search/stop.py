@@ -145,6 +145,7 @@ class SolveResult:
     band: list["Evaluation"] = field(default_factory=list)
     infeasibility: Optional[Infeasibility] = None
     first_incumbent_s: Optional[float] = None
+    stopped_by: Optional[str] = None  # "limit", "cancelled" or "memory" when stopped early
     dominated: int = 0
     pruned: int = 0
 
@@ -155,5 +156,5 @@ class SolveResult:
     def stats(self) -> dict[str, Any]:
         return {"nodes": self.nodes, "elapsed_s": self.elapsed_s,
                 "lower_bound": self.lower_bound, "gap": self.gap,
-                "first_incumbent_s": self.first_incumbent_s,
+                "first_incumbent_s": self.first_incumbent_s, "stopped_by": self.stopped_by,
                 "pruned": self.pruned, "dominated": self.dominated}

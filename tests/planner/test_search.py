@@ -138,3 +138,11 @@ def test_a_required_goal_that_cannot_reach_its_minimum():
     assert r.infeasibility.best_success == {"g1": 0.0}
     assert "g1" in r.infeasibility.message and "0.50" in r.infeasibility.message
     assert r.infeasibility.constraints == ["must_attempt g1", "min_success g1 >= 0.50"]
+
+
+def test_memory_guard_stops_with_a_valid_result(big):
+    from planner.search.bnb import BranchAndBound, greedy_plan
+
+    r = BranchAndBound(big, max_open_bytes=1).solve(incumbent_actions=greedy_plan(big))
+    assert r.status == Status.FEASIBLE and r.stopped_by == "memory"
+    assert r.best is not None and r.lower_bound <= r.best.cost + 1e-9
