@@ -384,12 +384,16 @@ def summary(rows: list[Row], sizes: list[int]) -> str:
             ok = r.status == "optimal" and r.bnb_s <= 0.2
             add(f"{r.name}: proven optimal <= 0.2 s", f"{r.status}, {r.bnb_s:.3f} s", ok)
 
-    def by_size(n: int) -> list[Row]:
-        return [r for r in rows if r.kind == "random" and r.goals == n]
+    def by_size(n: int, kind: str = "random") -> list[Row]:
+        return [r for r in rows if r.kind == kind and r.goals == n]
 
-    for n, limit in ((10, 10.0), (12, 60.0)):
-        rs = by_size(n)
-        target = f"random {n} goals: proven optimal <= {limit:g} s"
+    for kind, n, limit in (("random", 10, 10.0), ("random", 12, 60.0),
+                           ("wide", 10, 10.0), ("wide", 12, 60.0)):
+        rs = by_size(n, kind)
+        family = "random" if kind == "random" else "random wide-window"
+        target = f"{family} {n} goals: proven optimal <= {limit:g} s"
+        if kind == "wide" and not rs:
+            continue
         if not rs:
             add(target, "not run", None)
             continue
@@ -444,6 +448,9 @@ def parse_args(argv: Optional[list[str]] = None) -> argparse.Namespace:
     p.add_argument("--sizes", default="6,8,10,12,15",
                    help="goal counts of the random rows (default 6,8,10,12,15)")
     p.add_argument("--seeds", type=int, default=3, help="seeds per size: 0..SEEDS-1 (default 3)")
+    p.add_argument("--wide-sizes", default="10,12",
+                   help="goal counts of the harder family with 10 to 25 minute windows "
+                        "(default 10,12; empty for none)")
     p.add_argument("--time-limit", type=float, default=60.0,
                    help="B&B time limit in s for rows of 15 or more goals (default 60)")
     p.add_argument("--base-time-limit", type=float, default=120.0,
@@ -458,8 +465,10 @@ def parse_args(argv: Optional[list[str]] = None) -> argparse.Namespace:
     p.add_argument("--no-presets", action="store_true", help="skip the case-study rows")
     a = p.parse_args(argv)
     a.size_list = [int(s) for s in a.sizes.split(",") if s.strip()]
+    a.wide_list = [int(s) for s in a.wide_sizes.split(",") if s.strip()]
     if a.quick:
         a.size_list = [6, 8]
+        a.wide_list = []
         a.seeds = 1
     return a
 
@@ -476,6 +485,11 @@ def main(argv: Optional[list[str]] = None) -> int:
             sc = random_scenario(n, seed, samples=args.samples)
             lim = args.time_limit if n >= 15 else args.base_time_limit
             plan.append((Row(f"random-{n}-{seed}", "random", n, seed, lim), sc))
+    for n in args.wide_list:
+        for seed in range(args.seeds):
+            sc = random_scenario(n, seed, samples=args.samples, window_minutes=(10.0, 25.0))
+            lim = args.time_limit if n >= 12 else args.base_time_limit
+            plan.append((Row(f"wide-{n}-{seed}", "wide", n, seed, lim), sc))
 
     t_all = time.perf_counter()
     rows: list[Row] = []
