@@ -23,7 +23,6 @@ be given instead of a file, as long as no file of that name exists.
 from __future__ import annotations
 
 import argparse
-import dataclasses
 import json
 import math
 import os
@@ -393,35 +392,6 @@ def _infeasibility_lines(result: SolveResult) -> list[str]:
 # Diverse plans, deadline sensitivity and the review a person decides on
 
 
-def best_first(plans: Sequence[Evaluation], best: Optional[Evaluation]) -> list[Evaluation]:
-    """The diverse plans with the search's optimum ``best`` first.
-
-    ``select_diverse`` starts from the cheapest plan of the band in (cost,
-    attempted order) order; when two plans tie at the optimum, that can be
-    another plan than the search's.  Both are optimal, but the contract says
-    the best comes first and the sensitivity and skipped-goal reports are
-    made against the search's plan, so it takes the first place (replacing
-    the tied plan when it was not among those chosen)."""
-    plans = list(plans)
-    if best is None or not plans or plans[0].key() == best.key():
-        return plans
-    rest = [p for p in plans if p.key() != best.key()]
-    if len(rest) == len(plans) and is_close(plans[0].cost, best.cost):
-        rest = rest[1:]
-    return [best] + rest
-
-
-def normalized(rv: Review, inst: Instance) -> Review:
-    """The review with its diverse plans in ``best_first`` order (the matrix
-    and the differences recomputed when the order changes)."""
-    plans = best_first(rv.diverse, rv.best)
-    if [id(p) for p in plans] == [id(p) for p in rv.diverse]:
-        return rv
-    div = inst.scenario.diversity
-    return dataclasses.replace(rv, diverse=plans, diversity_matrix=pairwise(plans, div),
-                               diffs=[compare(plans[0], p, inst.goal_ids) for p in plans])
-
-
 def run_review(inst: Instance, *, workers: Optional[int] = None,
                time_limit: Optional[float] = None, bar: Optional[ProgressBar] = None) -> Review:
     try:
@@ -429,7 +399,7 @@ def run_review(inst: Instance, *, workers: Optional[int] = None,
     finally:
         if bar is not None:
             bar.close()
-    return normalized(rv, inst)
+    return rv
 
 
 def _fmt_d(x: float) -> str:
@@ -630,7 +600,7 @@ def solve_document(result: SolveResult, div: Optional[Diversity] = None,
                    diverse: Optional[Sequence[Evaluation]] = None) -> dict[str, Any]:
     """The JSON object of ``fetchwise solve --json`` (section 11)."""
     if diverse is None:
-        diverse = best_first(diverse_plans(result, div or Diversity()), result.best)
+        diverse = diverse_plans(result, div or Diversity())
     return {
         "status": result.status.value,
         "best": result.best.to_dict() if result.best is not None else None,
@@ -655,7 +625,7 @@ def cmd_solve(args: argparse.Namespace, out: TextIO, err: TextIO) -> int:
         finally:
             if bar is not None:
                 bar.close()
-    diverse = best_first(diverse_plans(result, scenario.diversity), result.best)
+    diverse = diverse_plans(result, scenario.diversity)
     if args.json:
         print_json(solve_document(result, scenario.diversity, diverse), out)
     else:

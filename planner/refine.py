@@ -158,6 +158,8 @@ def parse_time(text: str, current: float) -> float:
     if not m:
         raise ValueError(f"{text!r} is not a time (seconds, m:ss, +seconds or +m:ss)")
     rel, a, b = m.groups()
+    if b is not None and (int(b) >= 60 or "." in a):
+        raise ValueError(f"{text!r} is not a time: m:ss takes whole minutes and 0 to 59 seconds")
     value = float(a) * 60 + int(b) if b is not None else float(a)
     return current + value if rel else value
 

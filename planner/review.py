@@ -28,16 +28,20 @@ def diversity(a: Evaluation, b: Evaluation, w1: float = 1.0, w2: float = 1.0) ->
     return w1 * d1(a.attempted, b.attempted) + w2 * d2(a.skipped, b.skipped)
 
 
-def select_diverse(band: Sequence[Evaluation], div: Diversity) -> list[Evaluation]:
-    """Greedy selection: the optimum first; each round every candidate scores
-    its least D to the plans chosen, the highest score is added (lower cost,
-    then the attempted order, breaking ties); stop at ``count`` plans or when
-    the best score is below ``min_diversity``."""
-    if not band:
+def select_diverse(band: Sequence[Evaluation], div: Diversity,
+                   first: Optional[Evaluation] = None) -> list[Evaluation]:
+    """Greedy selection: the optimum first (``first``, the search's plan, when
+    given: with tied optima it decides which one); each round every candidate
+    scores its least D to the plans chosen, the highest score is added (lower
+    cost, then the attempted order, breaking ties); stop at ``count`` plans or
+    when the best score is below ``min_diversity``."""
+    if not band and first is None:
         return []
     pool = sorted(band, key=lambda p: (p.cost, tuple(p.attempted)))
-    chosen = [pool[0]]
-    rest = pool[1:]
+    if first is None:
+        first = pool[0]
+    chosen = [first]
+    rest = [p for p in pool if p.key() != first.key()]
     score = {id(p): diversity(p, chosen[0], div.order_weight, div.skip_weight) for p in rest}
     while len(chosen) < div.count and rest:
         # rest is in (cost, attempted) order: the first of the highest scores
@@ -164,7 +168,10 @@ class Review:
 
 
 def diverse_plans(result: SolveResult, div: Diversity) -> list[Evaluation]:
-    return select_diverse(result.band or ([result.best] if result.best else []), div)
+    """The diverse plans of a solve's band, the search's optimum first."""
+    if result.best is None:
+        return []
+    return select_diverse(result.band, div, first=result.best)
 
 
 def review(problem: Instance | Scenario, *, workers: Optional[int] = None,

@@ -14,7 +14,7 @@ from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass, field
 from typing import Any, Optional, Sequence
 
-from .plan import SUCCESS_TOL, Evaluation, Instance
+from .plan import SUCCESS_TOL, Evaluation, Instance, evaluate
 from .scenario import replace_goal
 from .search import SolveResult, solve
 
@@ -134,13 +134,17 @@ def sensitivity_from(inst: Instance, base: SolveResult, tasks: Sequence[tuple],
                      results: Sequence[SolveResult]) -> SensitivityReport:
     base_cost = base.best.cost if base.best is not None else None
     rows = []
-    for (_, gid, t_max), r in zip(tasks, results):
+    for (kind, gid, t_max), r in zip(tasks, results):
         cost = r.best.cost if r.best is not None else None
         red = reduction(base_cost, cost)
         if red is not None and abs(red) < 1e-9:
             red = 0.0
-        changed = (r.best is None) != (base.best is None) or (
-            r.best is not None and base.best is not None and r.best.actions != base.best.actions)
+        changed = (r.best is None) != (base.best is None)
+        if r.best is not None and base.best is not None and r.best.actions != base.best.actions:
+            # a tied optimum is no change: the current plan, run under the
+            # relaxed deadline, is still as good as the relaxed optimum
+            again = evaluate(_variant(inst, (kind, gid, t_max)), base.best.actions)
+            changed = not (again.feasible and again.cost <= r.best.cost + 1e-9 * max(1.0, abs(cost)))
         rows.append(SensitivityRow(gid, t_max, cost, red, changed, r.status.value, r.best))
     return SensitivityReport(base_cost, inst.scenario.sensitivity.relax_s, rows)
 

@@ -17,7 +17,7 @@ from pathlib import Path
 import pytest
 
 from planner import cli
-from planner.cli import best_first, fmt_mmss, fmt_num, main
+from planner.cli import fmt_mmss, fmt_num, main
 from planner.plan import Evaluation, Instance, evaluate
 from planner.presets import load_preset, preset_document
 from planner.scenario import parse_scenario
@@ -85,22 +85,6 @@ def test_solve_text_lists_the_diverse_plans(capsys):
     rc, out, _ = run(capsys, "solve", PRESET, "--samples", "200")
     assert rc == 0
     assert "Diverse plans" in out and "within 25% of the optimum" in out
-
-
-def _ev(attempted, skipped, cost) -> Evaluation:
-    return Evaluation(actions=[], attempted=list(attempted), skipped=list(skipped), cost=cost,
-                      human_cost=cost, robot_cost=0.0, success={}, feasible=True, violations=[])
-
-
-def test_best_first_puts_the_searchs_optimum_first_on_a_tie():
-    best = _ev(["g2", "g1"], [], 10.0)
-    tied = _ev(["g1", "g2"], [], 10.0)
-    other = _ev(["g1"], ["g2"], 11.0)
-    assert best_first([tied, other, best], best) == [best, tied, other]
-    got = best_first([tied, other], best)  # not chosen: it takes the tied plan's place
-    assert got == [best, other]
-    assert best_first([best, other], best) == [best, other]
-    assert best_first([], None) == []
 
 
 # ---------------------------------------------------------------------------

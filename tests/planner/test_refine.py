@@ -123,6 +123,6 @@ def test_parse_command(s):
     assert parse_command(s, "x2 g3; x3 g4 g6; x4 g3 0.9") == [
         require("g3"), allow_skip("g4"), allow_skip("g6"), set_min_success("g3", 0.9)]
     assert parse_time("90", 0) == 90 and parse_time("1:30", 0) == 90
-    for bad in ("x5 g1", "x1 g3", "x1 g3 soon", "x4 g3 lots", "x2", ";"):
+    for bad in ("x5 g1", "x1 g3", "x1 g3 soon", "x1 g3 10:75", "x4 g3 lots", "x2", ";"):
         with pytest.raises(ScenarioError):
             parse_command(s, bad)

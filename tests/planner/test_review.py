@@ -130,3 +130,13 @@ def test_review_of_the_mixed_case_study():
     assert rv.diffs[0].same
     assert len(rv.sensitivity.rows) == 6
     assert [c.goal for c in rv.skipped] == rv.result.best.skipped
+
+
+def test_the_searchs_optimum_comes_first_on_a_tie():
+    G = ["g1", "g2"]
+    best = plan(["g2", "g1"], G, 10.0)
+    tied = plan(["g1", "g2"], G, 10.0)
+    other = plan(["g1"], G, 11.0)
+    got = select_diverse([tied, other, best], Diversity(count=3), first=best)
+    assert got[0] is best and tied in got
+    assert select_diverse([tied, other, best], Diversity(count=3))[0] is tied

@@ -33,7 +33,9 @@ def test_every_reduction_is_non_negative_and_equals_a_separate_solve(mixed):
         alone = solve(parse_scenario(doc))
         assert row.cost == pytest.approx(alone.best.cost, rel=1e-12)
         assert row.reduction_pct == pytest.approx((base.best.cost - alone.best.cost) / base.best.cost * 100)
-        assert row.plan_changed == (alone.best.actions != base.best.actions)
+        still = evaluate(inst.with_scenario(parse_scenario(doc)), base.best.actions)
+        tied = still.feasible and still.cost <= alone.best.cost + 1e-9
+        assert row.plan_changed == (alone.best.actions != base.best.actions and not tied)
 
 
 def test_parallel_and_serial_agree(mixed):
