@@ -1,0 +1,606 @@
+#!/usr/bin/env python
+"""Benchmark of the full review (planner.review.review) and of the parallel
+deadline sensitivity (planner.sensitivity.sensitivity).
+
+Run from the repository root:
+
+    .venv/bin/python bench/review.py [--quick] [--seeds 3] [--repeat 3] [--sizes 8,10]
+
+Rows: the three case-study presets and seeded random instances
+(``planner.presets.random_scenario``).  For each row the scenario is compiled
+once (``Instance.build``, N world samples) OUTSIDE every timing; all timed
+calls work on that same instance.  Every time shown is wall-clock
+(``time.perf_counter``), the best of ``--repeat`` runs; the runs of the
+variants being compared (e.g. serial and parallel) are interleaved, so a
+change in the background load hits both alike.
+
+Tables:
+
+* full review: ``review(inst)`` with the default workers (``workers=None``:
+  min(re-solves, cpu_count)), broken down into the optimum with its band
+  (``solve(inst, collect_band=True)`` timed on its own), the band size, the
+  diverse plans, the re-solves (a sensitivity row per goal + a counterfactual
+  per skipped goal), and the same review with ``workers=1`` (serial);
+* parallel sensitivity: ``sensitivity(inst, base, workers=1)`` against
+  ``workers=2`` on a precomputed base result (``solve(inst)``, not timed).  The
+  parallel time includes starting and shutting down the process pool, which
+  ``run_tasks`` does on every call: it is part of what a user waits for;
+* targets (PASS/MISS) and, when the speed-up target is missed, a breakdown
+  of where the parallel time goes: per-task solve times, pool start-up, task
+  imbalance (list scheduling in task order vs longest-first), the solve time
+  inside the workers vs alone, and how two plain CPU-bound processes scale
+  on this machine.
+
+A report, not a test: it always exits 0.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import multiprocessing
+import os
+import sys
+import time
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import dataclass, field
+from typing import Callable, Optional
+
+from planner.plan import Instance
+from planner.presets import load_preset, random_scenario
+from planner.review import review
+from planner.samples import build_world
+from planner.scenario import replace_goal
+from planner.search import SolveResult, solve
+from planner.sensitivity import SensitivityReport, relax_tasks, sensitivity
+
+PRESETS = ("case-loose", "case-tight", "case-mixed")
+REVIEW_TARGET_S = 1.5  # full review of each case-study assignment
+SPEEDUP_TARGET = 1.7  # parallel sensitivity on 2 cores, 8 goals
+SPEEDUP_GOALS = 8
+COST_EPS = 1e-9
+
+
+# ---------------------------------------------------------------------------
+# Timing helpers
+
+
+def best_of(repeat: int, fns: dict[str, Callable[[], object]]) -> tuple[dict[str, float], dict[str, object]]:
+    """Run every function ``repeat`` times, interleaved (a, b, a, b, ...);
+    return the least wall time of each and its last result."""
+    best = {k: math.inf for k in fns}
+    last: dict[str, object] = {}
+    for _ in range(repeat):
+        for k, fn in fns.items():
+            t0 = time.perf_counter()
+            last[k] = fn()
+            best[k] = min(best[k], time.perf_counter() - t0)
+    return best, last
+
+
+def build(sc, samples: int) -> Instance:
+    return Instance.build(sc, build_world(sc, samples=samples))
+
+
+# ---------------------------------------------------------------------------
+# Table 1: the full review
+
+
+@dataclass
+class ReviewRow:
+    name: str
+    kind: str  # "preset" or "random"
+    goals: int
+    workers: int = 0  # what workers=None resolves to
+    review_s: float = 0.0
+    band_s: float = 0.0
+    band: int = 0
+    diverse: int = 0
+    resolves: int = 0
+    sens_rows: int = 0
+    counterfactuals: int = 0
+    serial_s: float = 0.0
+    status: str = ""
+    notes: list[str] = field(default_factory=list)
+
+
+def same_report(a: Optional[SensitivityReport], b: Optional[SensitivityReport]) -> bool:
+    if a is None or b is None:
+        return a is b
+    ca = [(r.goal, r.cost) for r in a.rows]
+    cb = [(r.goal, r.cost) for r in b.rows]
+    return len(ca) == len(cb) and all(
+        ga == gb and ((x is None and y is None) or
+                      (x is not None and y is not None and abs(x - y) <= COST_EPS * max(1.0, abs(x))))
+        for (ga, x), (gb, y) in zip(ca, cb))
+
+
+def run_review_row(row: ReviewRow, inst: Instance, args) -> ReviewRow:
+    t, res = best_of(args.repeat, {
+        "band": lambda: solve(inst, collect_band=True),
+        "review": lambda: review(inst),
+        "serial": lambda: review(inst, workers=1),
+    })
+    row.band_s, row.review_s, row.serial_s = t["band"], t["review"], t["serial"]
+    band: SolveResult = res["band"]  # type: ignore[assignment]
+    rv = res["review"]
+    rs = res["serial"]
+    row.band = len(band.band)
+    row.status = rv.result.status.value
+    row.diverse = len(rv.diverse)
+    row.sens_rows = len(rv.sensitivity.rows) if rv.sensitivity is not None else 0
+    row.counterfactuals = len(rv.skipped)
+    row.resolves = row.sens_rows + row.counterfactuals
+    row.workers = max(1, min(row.resolves, os.cpu_count() or 1))
+    if not same_report(rv.sensitivity, rs.sensitivity):
+        row.notes.append("serial and parallel reviews give different sensitivity tables")
+    if [c.cost for c in rv.skipped] != [c.cost for c in rs.skipped]:
+        row.notes.append("serial and parallel reviews give different counterfactuals")
+    if rv.best is None:
+        row.notes.append(f"no plan (status {row.status})")
+    return row
+
+
+# ---------------------------------------------------------------------------
+# Table 2: parallel sensitivity
+
+
+@dataclass
+class SensRow:
+    name: str
+    kind: str
+    goals: int
+    tasks: int = 0
+    serial_s: float = 0.0
+    parallel_s: float = 0.0
+    workers: int = 2
+    notes: list[str] = field(default_factory=list)
+    diag: Optional["Diagnosis"] = None
+
+    @property
+    def speedup(self) -> float:
+        return self.serial_s / self.parallel_s if self.parallel_s > 0 else math.nan
+
+
+def run_sens_row(row: SensRow, inst: Instance, args) -> SensRow:
+    base = solve(inst)  # precomputed, not timed
+    row.tasks = len(relax_tasks(inst))
+    row.workers = args.workers
+    t, res = best_of(args.repeat, {
+        "serial": lambda: sensitivity(inst, base, workers=1),
+        "parallel": lambda: sensitivity(inst, base, workers=args.workers),
+    })
+    row.serial_s, row.parallel_s = t["serial"], t["parallel"]
+    if not same_report(res["serial"], res["parallel"]):  # type: ignore[arg-type]
+        row.notes.append("serial and parallel sensitivity tables differ")
+    return row
+
+
+# ---------------------------------------------------------------------------
+# Diagnosis of the parallel speed-up
+
+_DIAG_INST: Optional[Instance] = None
+
+
+def _diag_init(inst: Instance) -> None:
+    global _DIAG_INST
+    _DIAG_INST = inst
+
+
+def _relax_solve(inst: Instance, task: tuple) -> SolveResult:
+    """What one sensitivity task does (planner.sensitivity), through the
+    public API: the goal's t_max raised, solved again on the same samples."""
+    _, gid, t_max = task
+    return solve(inst.with_scenario(replace_goal(inst.scenario, gid, t_max=t_max)))
+
+
+def _timed_in_worker(task: tuple) -> tuple[int, float, float, float]:
+    """(pid, start, end, cpu seconds) of one task solved in a worker."""
+    assert _DIAG_INST is not None
+    c0 = time.process_time()
+    t0 = time.perf_counter()
+    _relax_solve(_DIAG_INST, task)
+    return os.getpid(), t0, time.perf_counter(), time.process_time() - c0
+
+
+def _noop(_: int) -> int:
+    return os.getpid()
+
+
+def _burn(n: int) -> float:
+    t0 = time.perf_counter()
+    s = 0
+    for i in range(n):
+        s += i * i
+    return time.perf_counter() - t0
+
+
+def list_schedule(durations: list[float], workers: int) -> float:
+    """Makespan when each task, in the given order, goes to the first free
+    worker (what ProcessPoolExecutor.map with chunksize=1 does)."""
+    free = [0.0] * workers
+    for d in durations:
+        k = min(range(workers), key=free.__getitem__)
+        free[k] += d
+    return max(free)
+
+
+@dataclass
+class Diagnosis:
+    task_s: list[float]  # each task alone, serial, in task order (best of repeat)
+    task_cpu_s: list[float]  # their CPU times (same runs)
+    pool_s: float  # start a pool (fork, initializer) + one no-op per worker + shut down
+    in_order_s: float  # list-scheduling makespan, task order
+    lpt_s: float  # list-scheduling makespan, longest first
+    pool_wall_s: float  # own pool running the tasks (incl. start-up)
+    first_start_s: float  # pool creation -> first task starts in a worker
+    worker_task_s: float  # sum of the task wall times inside the workers
+    worker_cpu_s: float  # sum of their CPU times
+    worker_busy: list[float]  # busy seconds per worker
+    tail_s: float  # last worker finishes - first worker finishes
+
+    @property
+    def sum_s(self) -> float:
+        return sum(self.task_s)
+
+    @property
+    def bound_in_order(self) -> float:
+        """Best possible speed-up given the imbalance and the pool start-up."""
+        return self.sum_s / (self.in_order_s + self.pool_s)
+
+    @property
+    def bound_lpt(self) -> float:
+        """The same bound with the tasks dispatched longest first."""
+        return self.sum_s / (self.lpt_s + self.pool_s)
+
+    @property
+    def inflation(self) -> float:
+        """Solve wall time inside the (concurrent) workers / the same tasks alone."""
+        return self.worker_task_s / self.sum_s if self.sum_s > 0 else math.nan
+
+    @property
+    def cpu_share(self) -> float:
+        """CPU time the workers got while solving / their wall time (1.00: a
+        full core each; 0.50: sharing the cores with as many other processes)."""
+        return self.worker_cpu_s / self.worker_task_s if self.worker_task_s > 0 else math.nan
+
+    @property
+    def cpu_inflation(self) -> float:
+        """CPU seconds per task in the workers / alone: the cost of running
+        two solves at once that time-slicing does not explain (caches, SMT)."""
+        c = sum(self.task_cpu_s)
+        return self.worker_cpu_s / c if c > 0 else math.nan
+
+
+def diagnose(inst: Instance, args) -> Diagnosis:
+    tasks = relax_tasks(inst)
+    w = args.workers
+    task_s = [math.inf] * len(tasks)
+    task_cpu_s = [math.inf] * len(tasks)
+    for _ in range(args.repeat):
+        for k, task in enumerate(tasks):
+            c0 = time.process_time()
+            t0 = time.perf_counter()
+            _relax_solve(inst, task)
+            task_s[k] = min(task_s[k], time.perf_counter() - t0)
+            task_cpu_s[k] = min(task_cpu_s[k], time.process_time() - c0)
+    ctx = multiprocessing.get_context("fork")
+    pool_s = math.inf
+    for _ in range(args.repeat):
+        t0 = time.perf_counter()
+        with ProcessPoolExecutor(max_workers=w, mp_context=ctx, initializer=_diag_init,
+                                 initargs=(inst,)) as ex:
+            list(ex.map(_noop, range(w), chunksize=1))
+        pool_s = min(pool_s, time.perf_counter() - t0)
+    best: Optional[tuple] = None
+    for _ in range(args.repeat):
+        t0 = time.perf_counter()
+        with ProcessPoolExecutor(max_workers=w, mp_context=ctx, initializer=_diag_init,
+                                 initargs=(inst,)) as ex:
+            out = list(ex.map(_timed_in_worker, tasks, chunksize=1))
+        wall = time.perf_counter() - t0
+        if best is None or wall < best[0]:
+            best = (wall, t0, out)
+    assert best is not None
+    wall, t0, out = best
+    busy: dict[int, float] = {}
+    ends: dict[int, float] = {}
+    for pid, s, e, _ in out:
+        busy[pid] = busy.get(pid, 0.0) + (e - s)
+        ends[pid] = max(ends.get(pid, 0.0), e)
+    return Diagnosis(
+        task_s=task_s, task_cpu_s=task_cpu_s, pool_s=pool_s,
+        in_order_s=list_schedule(task_s, w),
+        lpt_s=list_schedule(sorted(task_s, reverse=True), w),
+        pool_wall_s=wall,
+        first_start_s=min(s for _, s, _, _ in out) - t0,
+        worker_task_s=sum(e - s for _, s, e, _ in out),
+        worker_cpu_s=sum(c for *_, c in out),
+        worker_busy=sorted(busy.values(), reverse=True),
+        tail_s=(max(ends.values()) - min(ends.values())) if len(ends) > 1 else 0.0,
+    )
+
+
+@dataclass
+class MachineCheck:
+    one_s: float  # one CPU-bound burn alone
+    two_s: float  # two of them in two processes at once
+
+    @property
+    def scaling(self) -> float:
+        return 2 * self.one_s / self.two_s
+
+
+def machine_check(repeat: int, n: int = 4_000_000) -> MachineCheck:
+    """How two plain CPU-bound Python processes scale here (no planner code);
+    the best of at least 5 runs each (one burn takes ~0.2 s)."""
+    repeat = max(repeat, 5)
+    ctx = multiprocessing.get_context("fork")
+    one = two = math.inf
+    with ProcessPoolExecutor(max_workers=2, mp_context=ctx) as ex:
+        list(ex.map(_noop, range(2)))  # pool already up: only the burns are timed
+        for _ in range(repeat):
+            t0 = time.perf_counter()
+            ex.submit(_burn, n).result()
+            one = min(one, time.perf_counter() - t0)
+            t0 = time.perf_counter()
+            list(ex.map(_burn, [n, n], chunksize=1))
+            two = min(two, time.perf_counter() - t0)
+    return MachineCheck(one, two)
+
+
+# ---------------------------------------------------------------------------
+# Formatting (as in bench/search.py)
+
+
+def f_num(x: Optional[float], spec: str) -> str:
+    if x is None or (isinstance(x, float) and math.isnan(x)):
+        return "-"
+    if isinstance(x, float) and math.isinf(x):
+        return "inf"
+    return format(x, spec)
+
+
+def table(headers: list[str], rows: list[list[str]], right: set[int]) -> str:
+    widths = [max(len(h), *(len(r[k]) for r in rows)) if rows else len(h)
+              for k, h in enumerate(headers)]
+
+    def line(cells: list[str]) -> str:
+        return "  ".join(c.rjust(w) if k in right else c.ljust(w)
+                         for k, (c, w) in enumerate(zip(cells, widths))).rstrip()
+
+    out = [line(headers), line(["-" * w for w in widths])]
+    out += [line(r) for r in rows]
+    return "\n".join(out)
+
+
+def review_table(rows: list[ReviewRow]) -> str:
+    headers = ["instance", "goals", "status", "review s", "workers", "opt+band s", "band",
+               "diverse", "re-solves", "(sens+cf)", "rest s", "serial review s",
+               "serial/review"]
+    body = []
+    for r in rows:
+        body.append([
+            r.name, str(r.goals), r.status, f_num(r.review_s, ".3f"), str(r.workers),
+            f_num(r.band_s, ".3f"), str(r.band), str(r.diverse), str(r.resolves),
+            f"{r.sens_rows}+{r.counterfactuals}", f_num(r.review_s - r.band_s, ".3f"),
+            f_num(r.serial_s, ".3f"), f_num(r.serial_s / r.review_s if r.review_s else None, ".2f"),
+        ])
+    return table(headers, body, right={1, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12})
+
+
+def sens_table(rows: list[SensRow]) -> str:
+    headers = ["instance", "goals", "tasks", "serial s", "parallel s", "workers", "speed-up"]
+    body = [[r.name, str(r.goals), str(r.tasks), f_num(r.serial_s, ".3f"),
+             f_num(r.parallel_s, ".3f"), str(r.workers), f_num(r.speedup, ".2f")]
+            for r in rows]
+    return table(headers, body, right={1, 2, 3, 4, 5, 6})
+
+
+def diag_tables(rows: list[SensRow], workers: int) -> str:
+    """Two tables: the schedule (imbalance, start-up) and the workers (contention)."""
+    h1 = ["instance", "tasks", "sum s", "sum cpu s", "min task s", "max task s", "pool s",
+          "in-order s", "longest-first s", "bound", "bound LPT", "measured"]
+    h2 = ["instance", "own pool s", "1st task at s", "in-worker sum s", "in-worker cpu s",
+          "inflation", "cpu share", "cpu inflation", "busy per worker s", "tail s"]
+    b1, b2 = [], []
+    for r in rows:
+        d = r.diag
+        if d is None:
+            continue
+        b1.append([
+            r.name, str(len(d.task_s)), f_num(d.sum_s, ".3f"), f_num(sum(d.task_cpu_s), ".3f"),
+            f_num(min(d.task_s), ".3f"), f_num(max(d.task_s), ".3f"), f_num(d.pool_s, ".3f"),
+            f_num(d.in_order_s, ".3f"), f_num(d.lpt_s, ".3f"), f_num(d.bound_in_order, ".2f"),
+            f_num(d.bound_lpt, ".2f"), f_num(r.speedup, ".2f"),
+        ])
+        b2.append([
+            r.name, f_num(d.pool_wall_s, ".3f"), f_num(d.first_start_s, ".3f"),
+            f_num(d.worker_task_s, ".3f"), f_num(d.worker_cpu_s, ".3f"),
+            f_num(d.inflation, ".2f"), f_num(d.cpu_share, ".2f"), f_num(d.cpu_inflation, ".2f"),
+            "/".join(f"{x:.3f}" for x in d.worker_busy), f_num(d.tail_s, ".3f"),
+        ])
+    return (table(h1, b1, right=set(range(1, len(h1)))) + "\n\n"
+            + table(h2, b2, right=set(range(1, len(h2)))))
+
+
+def summary(rrows: list[ReviewRow], srows: list[SensRow], machines: list[MachineCheck]) -> str:
+    out: list[list[str]] = []
+
+    def add(target: str, measured: str, ok: Optional[bool]) -> None:
+        out.append([target, measured, "n/a" if ok is None else ("PASS" if ok else "MISS")])
+
+    for r in rrows:
+        if r.kind == "preset":
+            add(f"full review of {r.name} <= {REVIEW_TARGET_S:g} s",
+                f"{r.review_s:.3f} s ({r.workers} workers; serial {r.serial_s:.3f} s)",
+                r.review_s <= REVIEW_TARGET_S)
+    rs = [r for r in srows if r.kind == "random" and r.goals == SPEEDUP_GOALS]
+    target = (f"parallel sensitivity >= {SPEEDUP_TARGET:g}x serial on 2 cores "
+              f"for {SPEEDUP_GOALS} goals")
+    if not rs:
+        add(target, "not run", None)
+    else:
+        worst = min(rs, key=lambda r: r.speedup)
+        each = ", ".join(f"{r.name} {r.speedup:.2f}x ({r.serial_s:.3f}/{r.parallel_s:.3f} s)"
+                         for r in rs)
+        scaling = "/".join(f"{m.scaling:.2f}x" for m in machines)
+        add(target, f"worst {worst.speedup:.2f}x ({worst.name}); {each}; two plain CPU-bound "
+                    f"processes scale {scaling} here (start/end)",
+            all(r.speedup >= SPEEDUP_TARGET for r in rs))
+    return table(["target", "measured", "result"], out, right=set())
+
+
+# ---------------------------------------------------------------------------
+
+
+def parse_args(argv: Optional[list[str]] = None) -> argparse.Namespace:
+    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0],
+                                formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--quick", action="store_true",
+                   help="smoke run: 8-goal random rows only, one seed, 2 repeats (presets included)")
+    p.add_argument("--sizes", default="8,10",
+                   help="goal counts of the random rows of the full-review table (default 8,10)")
+    p.add_argument("--seeds", type=int, default=3, help="seeds per size: 0..SEEDS-1 (default 3)")
+    p.add_argument("--repeat", type=int, default=None,
+                   help="runs of each timed call; the best is shown (default 3; 2 with --quick)")
+    p.add_argument("--sens-sizes", default=str(SPEEDUP_GOALS),
+                   help=f"goal counts of the random rows of the parallel-sensitivity table "
+                        f"(default {SPEEDUP_GOALS}; the target is judged on {SPEEDUP_GOALS})")
+    p.add_argument("--workers", type=int, default=2,
+                   help="workers of the parallel sensitivity (default 2)")
+    p.add_argument("--samples", type=int, default=1000, help="world samples N (default 1000)")
+    p.add_argument("--no-presets", action="store_true", help="skip the case-study rows")
+    p.add_argument("--diagnose", choices=("auto", "always", "never"), default="auto",
+                   help="speed-up breakdown: when the target is missed (auto), always, never")
+    a = p.parse_args(argv)
+    a.size_list = [int(s) for s in a.sizes.split(",") if s.strip()]
+    a.sens_list = [int(s) for s in a.sens_sizes.split(",") if s.strip()]
+    if a.quick:
+        a.size_list = [SPEEDUP_GOALS]
+        a.sens_list = [SPEEDUP_GOALS]
+        a.seeds = 1
+    if a.repeat is None:
+        a.repeat = 2 if a.quick else 3
+    a.repeat = max(1, a.repeat)
+    return a
+
+
+def main(argv: Optional[list[str]] = None) -> int:
+    args = parse_args(argv)
+    t_all = time.perf_counter()
+    load0 = os.getloadavg()
+    machine0 = machine_check(args.repeat)
+
+    # instances, built once each (outside all timings)
+    insts: dict[str, tuple[str, Instance]] = {}
+    order_review: list[str] = []
+    order_sens: list[str] = []
+    if not args.no_presets:
+        for name in PRESETS:
+            insts[name] = ("preset", build(load_preset(name), args.samples))
+            order_review.append(name)
+            order_sens.append(name)
+    for n in sorted(set(args.size_list) | set(args.sens_list)):
+        for seed in range(args.seeds):
+            name = f"random-{n}-{seed}"
+            insts[name] = ("random", build(random_scenario(n, seed, samples=args.samples),
+                                           args.samples))
+            if n in args.size_list:
+                order_review.append(name)
+            if n in args.sens_list:
+                order_sens.append(name)
+
+    rrows: list[ReviewRow] = []
+    for k, name in enumerate(order_review, 1):
+        kind, inst = insts[name]
+        print(f"[review {k}/{len(order_review)}] {name} ...", file=sys.stderr, flush=True)
+        r = run_review_row(ReviewRow(name, kind, inst.n_goals), inst, args)
+        rrows.append(r)
+        print(f"    review {r.review_s:.3f} s, serial {r.serial_s:.3f} s", file=sys.stderr,
+              flush=True)
+
+    srows: list[SensRow] = []
+    for k, name in enumerate(order_sens, 1):
+        kind, inst = insts[name]
+        print(f"[sensitivity {k}/{len(order_sens)}] {name} ...", file=sys.stderr, flush=True)
+        r = run_sens_row(SensRow(name, kind, inst.n_goals), inst, args)
+        srows.append(r)
+        print(f"    serial {r.serial_s:.3f} s, parallel {r.parallel_s:.3f} s, "
+              f"{r.speedup:.2f}x", file=sys.stderr, flush=True)
+
+    target_rows = [r for r in srows if r.kind == "random" and r.goals == SPEEDUP_GOALS]
+    missed = any(r.speedup < SPEEDUP_TARGET for r in target_rows)
+    do_diag = args.diagnose == "always" or (args.diagnose == "auto" and missed)
+    if do_diag:
+        for r in srows:
+            print(f"[diagnose] {r.name} ...", file=sys.stderr, flush=True)
+            r.diag = diagnose(insts[r.name][1], args)
+    machine = machine_check(args.repeat)  # again at the end: the load may have changed
+
+    print(f"Fetchwise review benchmark: N = {args.samples} samples; each Instance built once "
+          f"per row, outside the timings; every time is wall-clock, the best of "
+          f"{args.repeat} run(s), the compared variants interleaved; os.cpu_count() = "
+          f"{os.cpu_count()}; load average at start {load0[0]:.2f} {load0[1]:.2f} "
+          f"{load0[2]:.2f}")
+    print()
+    print("Full review: review(inst) with the default workers (workers=None -> "
+          "min(re-solves, cpu_count)); opt+band s = solve(inst, collect_band=True) alone; "
+          "re-solves = sensitivity rows + counterfactuals (sens+cf); rest s = review s - "
+          "opt+band s (diverse selection, re-solves, pool start-up); serial review s = "
+          "review(inst, workers=1)")
+    print()
+    print(review_table(rrows))
+    print()
+    print(f"Parallel sensitivity: sensitivity(inst, base, workers=1) vs workers={args.workers} "
+          "on a precomputed base = solve(inst) (not timed); the parallel time includes "
+          "starting and shutting down the process pool (run_tasks makes one per call); "
+          "speed-up = serial s / parallel s")
+    print()
+    print(sens_table(srows))
+    print()
+    print("Targets")
+    print()
+    print(summary(rrows, srows, [machine0, machine]))
+    if do_diag:
+        print()
+        print(f"Where the parallel time goes ({args.workers} workers; relax tasks only, the same "
+              "tasks as sensitivity(); times are the best of the repeats)")
+        print("  sum s = the tasks solved one after the other in this process; pool s = start "
+              "a fork pool with the instance in its initializer, one no-op per worker, shut "
+              "down; in-order s / longest-first s = makespan of the measured task times on "
+              f"{args.workers} workers dispatched in task order (what ex.map(chunksize=1) "
+              "does) / longest first; bound = sum / (in-order + pool), the best speed-up "
+              "possible from imbalance and start-up alone (bound LPT: dispatched longest "
+              "first); own pool s = the same tasks in a "
+              "fresh pool of this script, timed inside the workers: 1st task at s = pool "
+              "creation to the first task start, in-worker sum/cpu s = the tasks' wall/CPU "
+              "time there, inflation = in-worker sum / sum (1.00: the workers solve as fast "
+              "as one process alone), cpu share = in-worker cpu / in-worker sum (1.00: each "
+              "worker had a full core; 0.50: the cores were shared with other processes), "
+              "cpu inflation = in-worker cpu / sum cpu (above 1.00: a solve costs more CPU "
+              "when two run at once), tail s = last worker done - first worker done; "
+              "measured = the speed-up of the table above")
+        print()
+        print(diag_tables(srows, args.workers))
+    print()
+    for when, m in (("start", machine0), ("end", machine)):
+        print(f"Machine check at the {when} (no planner code): one CPU-bound Python loop alone "
+              f"{m.one_s:.3f} s, two at once in two processes {m.two_s:.3f} s: 2 processes "
+              f"deliver {m.scaling:.2f}x the throughput of one (2.00 = two full cores; lower: "
+              f"other processes share the cores)")
+    notes = [(r.name, n) for r in [*rrows, *srows] for n in r.notes]
+    if notes:
+        print()
+        print("Notes")
+        for name, n in notes:
+            print(f"  {name}: {n}")
+    load1 = os.getloadavg()
+    print()
+    print(f"total wall time {time.perf_counter() - t_all:.1f} s; load average at end "
+          f"{load1[0]:.2f} {load1[1]:.2f} {load1[2]:.2f}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
