@@ -2,15 +2,20 @@
 
 Both are sets of independent exact re-solves on the same world samples
 (common random numbers), so they run in parallel across processes.  The
-worker processes receive the compiled instance once (at fork) and then only
-small task tuples.
+worker processes receive the world samples once (at fork) and then only the
+scenario and a small task tuple.
 """
 
 from __future__ import annotations
 
+import atexit
 import multiprocessing
 import os
-from concurrent.futures import ProcessPoolExecutor
+import threading
+import weakref
+from collections import deque
+from concurrent.futures import Future, ProcessPoolExecutor
+from concurrent.futures.process import BrokenProcessPool
 from dataclasses import dataclass, field
 from typing import Any, Optional, Sequence
 
@@ -21,12 +26,12 @@ from .search import SolveResult, solve
 # ---------------------------------------------------------------------------
 # The tasks (module level, so that worker processes can run them)
 
-_WORKER_INST: Optional[Instance] = None
+_WORKER_WORLD = None  # the world samples, set once per worker process
 
 
-def _init_worker(inst: Instance) -> None:
-    global _WORKER_INST
-    _WORKER_INST = inst
+def _init_worker(world) -> None:
+    global _WORKER_WORLD
+    _WORKER_WORLD = world
 
 
 def _variant(inst: Instance, task: tuple) -> Instance:
@@ -41,30 +46,125 @@ def _variant(inst: Instance, task: tuple) -> Instance:
     raise ValueError(kind)
 
 
-def _run(task: tuple, inst: Optional[Instance] = None, time_limit: Optional[float] = None) -> SolveResult:
-    inst = inst if inst is not None else _WORKER_INST
-    assert inst is not None
+def _run(task: tuple, inst: Instance, time_limit: Optional[float] = None) -> SolveResult:
     return solve(_variant(inst, task), time_limit=time_limit, explain=task[0] == "require")
 
 
 def _run_in_worker(args: tuple) -> SolveResult:
-    task, time_limit = args
-    return _run(task, None, time_limit)
+    scenario, task, time_limit = args
+    assert _WORKER_WORLD is not None
+    return _run(task, Instance.build(scenario, _WORKER_WORLD), time_limit)
+
+
+class _Pool:
+    """One process pool per world, kept between calls: a refinement loop or a
+    worker re-plans many revisions on the same samples, and a warm pool costs
+    neither the start-up nor the first-touch slowness of new processes.  The
+    world reaches the workers once, when they fork."""
+
+    def __init__(self) -> None:
+        self.executor: Optional[ProcessPoolExecutor] = None
+        self.world_ref = None
+        self.workers = 0
+
+    def get(self, world, workers: int) -> ProcessPoolExecutor:
+        if (self.executor is not None and self.workers == workers
+                and self.world_ref is not None and self.world_ref() is world):
+            return self.executor
+        self.close()
+        ctx = multiprocessing.get_context("fork")
+        self.executor = ProcessPoolExecutor(max_workers=workers, mp_context=ctx,
+                                            initializer=_init_worker, initargs=(world,))
+        self.world_ref = weakref.ref(world)
+        self.workers = workers
+        return self.executor
+
+    def close(self) -> None:
+        if self.executor is not None:
+            self.executor.shutdown(wait=True, cancel_futures=True)
+        self.executor = None
+        self.world_ref = None
+
+
+_POOL = _Pool()
+atexit.register(_POOL.close)
+
+
+def close_pool() -> None:
+    """Stop the worker processes (they are started again when needed)."""
+    _POOL.close()
 
 
 def run_tasks(inst: Instance, tasks: Sequence[tuple], *, workers: Optional[int] = None,
               time_limit: Optional[float] = None) -> list[SolveResult]:
-    """Solve each variant; in ``workers`` processes when more than one."""
+    """Solve each variant, on ``workers`` processes in all: this one and a
+    pool of ``workers - 1``.  Tasks are handed out one at a time as each
+    process becomes free (the pool from the front of the list, this process
+    from the back), so no process idles while tasks are left.  The results
+    come back in the order of ``tasks``."""
     if not tasks:
         return []
     n = workers if workers is not None else min(len(tasks), os.cpu_count() or 1)
     n = max(1, min(n, len(tasks)))
     if n == 1:
         return [_run(t, inst, time_limit) for t in tasks]
-    ctx = multiprocessing.get_context("fork")
-    with ProcessPoolExecutor(max_workers=n, mp_context=ctx, initializer=_init_worker,
-                             initargs=(inst,)) as ex:
-        return list(ex.map(_run_in_worker, [(t, time_limit) for t in tasks], chunksize=1))
+    ex = _POOL.get(inst.world, n - 1)
+    results: list[Optional[SolveResult]] = [None] * len(tasks)
+    # likely longest first: a goal with an early deadline, relaxed or
+    # required, opens more of the search tree than a late one; the pool takes
+    # from the front, this process from the back
+    deadline = {g.id: g.t_max for g in inst.scenario.goals}
+    queue = deque(sorted(range(len(tasks)), key=lambda i: (deadline.get(tasks[i][1], 0.0), i)))
+    lock = threading.Lock()
+    futures: list[tuple[int, Future]] = []
+    broken = threading.Event()
+
+    def take(front: bool) -> Optional[int]:
+        with lock:
+            if not queue:
+                return None
+            return queue.popleft() if front else queue.pop()
+
+    def feed(_done: Optional[Future] = None) -> None:
+        if broken.is_set():
+            return
+        i = take(True)
+        if i is None:
+            return
+        try:
+            f = ex.submit(_run_in_worker, (inst.scenario, tasks[i], time_limit))
+        except (BrokenProcessPool, RuntimeError):
+            broken.set()
+            with lock:
+                queue.appendleft(i)
+            return
+        with lock:
+            futures.append((i, f))
+        f.add_done_callback(feed)
+
+    for _ in range(n - 1):
+        feed()
+    while True:
+        i = take(False)
+        if i is None:
+            break
+        results[i] = _run(tasks[i], inst, time_limit)
+    while True:  # the pool's last tasks (a callback may still add one)
+        with lock:
+            open_ = [(i, f) for i, f in futures if results[i] is None]
+        if not open_:
+            break
+        for i, f in open_:
+            try:
+                results[i] = f.result()
+            except BrokenProcessPool:  # a worker died (killed, out of memory): run it here
+                broken.set()
+                _POOL.close()
+                results[i] = _run(tasks[i], inst, time_limit)
+    for i in range(len(tasks)):  # anything the broken pool never took
+        if results[i] is None:
+            results[i] = _run(tasks[i], inst, time_limit)
+    return [r for r in results if r is not None]
 
 
 # ---------------------------------------------------------------------------
