@@ -46,6 +46,7 @@ from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass, field
 from typing import Callable, Optional
 
+from tables import f_num, table  # bench/tables.py
 from planner.plan import Instance
 from planner.presets import load_preset, random_scenario
 from planner.review import review
@@ -360,28 +361,7 @@ def machine_check(repeat: int, n: int = 4_000_000) -> MachineCheck:
 
 
 # ---------------------------------------------------------------------------
-# Formatting (as in bench/search.py)
-
-
-def f_num(x: Optional[float], spec: str) -> str:
-    if x is None or (isinstance(x, float) and math.isnan(x)):
-        return "-"
-    if isinstance(x, float) and math.isinf(x):
-        return "inf"
-    return format(x, spec)
-
-
-def table(headers: list[str], rows: list[list[str]], right: set[int]) -> str:
-    widths = [max(len(h), *(len(r[k]) for r in rows)) if rows else len(h)
-              for k, h in enumerate(headers)]
-
-    def line(cells: list[str]) -> str:
-        return "  ".join(c.rjust(w) if k in right else c.ljust(w)
-                         for k, (c, w) in enumerate(zip(cells, widths))).rstrip()
-
-    out = [line(headers), line(["-" * w for w in widths])]
-    out += [line(r) for r in rows]
-    return "\n".join(out)
+# Formatting: bench/tables.py
 
 
 def review_table(rows: list[ReviewRow]) -> str:

@@ -30,8 +30,8 @@ from dataclasses import dataclass, field
 from functools import lru_cache
 from typing import Optional
 
-import numpy as np
 
+from tables import f_num, table  # bench/tables.py
 from planner.plan import Evaluation, Instance, evaluate
 from planner.presets import load_preset, random_scenario
 from planner.samples import build_world
@@ -328,28 +328,7 @@ def fmt_actions(actions) -> str:
 
 
 # ---------------------------------------------------------------------------
-# Formatting
-
-
-def f_num(x: Optional[float], spec: str) -> str:
-    if x is None or (isinstance(x, float) and math.isnan(x)):
-        return "-"
-    if isinstance(x, float) and math.isinf(x):
-        return "inf"
-    return format(x, spec)
-
-
-def table(headers: list[str], rows: list[list[str]], right: set[int]) -> str:
-    widths = [max(len(h), *(len(r[k]) for r in rows)) if rows else len(h)
-              for k, h in enumerate(headers)]
-
-    def line(cells: list[str]) -> str:
-        return "  ".join(c.rjust(w) if k in right else c.ljust(w)
-                         for k, (c, w) in enumerate(zip(cells, widths))).rstrip()
-
-    out = [line(headers), line(["-" * w for w in widths])]
-    out += [line(r) for r in rows]
-    return "\n".join(out)
+# Formatting: bench/tables.py
 
 
 def main_table(rows: list[Row]) -> str:

@@ -18,7 +18,7 @@ import pytest
 
 from planner import cli
 from planner.cli import fmt_mmss, fmt_num, main
-from planner.plan import Evaluation, Instance, evaluate
+from planner.plan import Instance, evaluate
 from planner.presets import load_preset, preset_document
 from planner.scenario import parse_scenario
 

@@ -6,7 +6,7 @@ import pytest
 
 from planner.plan import Instance, evaluate
 from planner.presets import load_preset, random_scenario
-from planner.scenario import parse_scenario, replace_goal
+from planner.scenario import parse_scenario
 from planner.search import Status, solve
 from planner.sensitivity import counterfactuals, sensitivity
 
