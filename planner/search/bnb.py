@@ -41,14 +41,14 @@ from .stop import (
 )
 
 REPORT_EVERY_S = 0.25  # progress reports: at least twice a second
-CHECK_EVERY = 8  # expansions between looks at the clock and the criteria
+DIVE_EVERY = 200  # best-first expansions between two dives for incumbents
 DOMINANCE_LIST = 24  # entries kept per dominance key (more: no check; still exact)
 MAX_OPEN_BYTES = 6 * 2**30  # open nodes' time vectors: stop (with the gap) beyond this
 
 
 class _Node:
     __slots__ = ("loc", "picked", "placed", "load", "t", "accrued", "parent",
-                 "action", "order", "bound", "depth", "dead")
+                 "action", "order", "bound", "depth", "dead", "expanded", "dive")
 
     def __init__(self, loc, picked, placed, load, t, accrued, parent, action, order, bound, depth):
         self.loc = loc
@@ -63,6 +63,8 @@ class _Node:
         self.bound = bound
         self.depth = depth
         self.dead = False
+        self.expanded = False
+        self.dive = False
 
     def actions(self) -> list[tuple[int, int]]:
         out = []
@@ -303,32 +305,11 @@ class BranchAndBound:
 
         status = None
         stopped_by: Optional[str] = None
-        last_report = -1.0
         cb.on_progress(progress())
-        while open_heap:
-            if nodes % CHECK_EVERY == 0:
-                el = clock.elapsed()
-                if stop is not None:
-                    pr = progress()
-                    if stop(pr):
-                        cancelled = isinstance(stop, Cancelled) or (
-                            isinstance(stop, AnyOf) and stop.cancelled(pr))
-                        status = Status.CANCELLED if cancelled else None
-                        stopped_by = "cancelled" if cancelled else "limit"
-                        break
-                if len(open_heap) * self.N * 8 > self.max_open_bytes:
-                    stopped_by = "memory"
-                    break
-                if el - last_report >= REPORT_EVERY_S:
-                    last_report = el
-                    cb.on_progress(progress())
-            b, _, _, node = heapq.heappop(open_heap)
-            if node.dead:
-                continue
-            if b > threshold():
-                self.stats_pruned += 1
-                continue
-            nodes += 1
+        last_report = 0.0
+        def expand(node: _Node) -> list[_Node]:
+            """Push the node's children that survive bound and dominance."""
+            node.expanded = True
             loc, t, picked, placed, load = node.loc, node.t, node.picked, node.placed, node.load
             acc = node.accrued
             depth = node.depth + 1
@@ -355,6 +336,7 @@ class BranchAndBound:
                         children.append((i, picked | bit, placed, load + 1, tn, a, (0, g),
                                          node.order))
             th = threshold()
+            kept = []
             for (cl, cp, cpl, cload, tn, a, action, order) in children:
                 bd = self.bound(cl, tn, cp, cpl, a)
                 if bd is None or bd > th:
@@ -368,6 +350,47 @@ class BranchAndBound:
                     offer(child)
                     th = threshold()
                 push(child)
+                kept.append(child)
+            return kept
+
+        next_dive = 0
+        diving: Optional[_Node] = None
+        while open_heap or diving is not None:
+            el = clock.elapsed()
+            if stop is not None:
+                pr = progress()
+                if stop(pr):
+                    cancelled = isinstance(stop, Cancelled) or (
+                        isinstance(stop, AnyOf) and stop.cancelled(pr))
+                    status = Status.CANCELLED if cancelled else None
+                    stopped_by = "cancelled" if cancelled else "limit"
+                    break
+            if counter * self.N * 8 > self.max_open_bytes:
+                stopped_by = "memory"
+                break
+            if el - last_report >= REPORT_EVERY_S:
+                last_report = el
+                cb.on_progress(progress())
+            if diving is not None:
+                # a dive: depth first into the child of least bound, so that
+                # complete plans (incumbents) come early on large problems
+                node, diving = diving, None
+                if node.dead or node.expanded or node.bound > threshold():
+                    continue
+            else:
+                b, _, _, node = heapq.heappop(open_heap)
+                if node.dead or node.expanded:
+                    continue
+                if b > threshold():
+                    self.stats_pruned += 1
+                    continue
+            nodes += 1
+            kids = expand(node)
+            if kids and (node.dive or nodes >= next_dive):
+                if not node.dive:
+                    next_dive = nodes + DIVE_EVERY
+                diving = min(kids, key=lambda c: (c.bound, -c.depth))
+                diving.dive = True
 
         if status is None:
             status = Status.FEASIBLE if open_heap else Status.OPTIMAL
