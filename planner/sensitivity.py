@@ -68,7 +68,8 @@ class _Pool:
         self.workers = 0
 
     def get(self, world, workers: int) -> ProcessPoolExecutor:
-        if (self.executor is not None and self.workers == workers
+        if (self.executor is not None and self.workers >= workers
+                and not getattr(self.executor, "_broken", False)
                 and self.world_ref is not None and self.world_ref() is world):
             return self.executor
         self.close()
@@ -97,74 +98,76 @@ def close_pool() -> None:
 
 def run_tasks(inst: Instance, tasks: Sequence[tuple], *, workers: Optional[int] = None,
               time_limit: Optional[float] = None) -> list[SolveResult]:
-    """Solve each variant, on ``workers`` processes in all: this one and a
-    pool of ``workers - 1``.  Tasks are handed out one at a time as each
-    process becomes free (the pool from the front of the list, this process
-    from the back), so no process idles while tasks are left.  The results
-    come back in the order of ``tasks``."""
+    """Solve each variant, on ``workers`` processes in all (default: the
+    machine's cores): this one and a pool of ``workers - 1``.  Each pool
+    worker gets the next task from the front of the list the moment it
+    finishes one (a done-callback submits it); this process solves from the
+    back in the meantime, so no process idles while tasks are left.  The
+    results come back in the order of ``tasks``."""
     if not tasks:
         return []
-    n = workers if workers is not None else min(len(tasks), os.cpu_count() or 1)
-    n = max(1, min(n, len(tasks)))
-    if n == 1:
+    total = workers if workers is not None else (os.cpu_count() or 1)
+    if total <= 1 or len(tasks) == 1:
         return [_run(t, inst, time_limit) for t in tasks]
-    ex = _POOL.get(inst.world, n - 1)
+    ex = _POOL.get(inst.world, total - 1)
     results: list[Optional[SolveResult]] = [None] * len(tasks)
     # likely longest first: a goal with an early deadline, relaxed or
-    # required, opens more of the search tree than a late one; the pool takes
-    # from the front, this process from the back
+    # required, opens more of the search tree than a late one
     deadline = {g.id: g.t_max for g in inst.scenario.goals}
     queue = deque(sorted(range(len(tasks)), key=lambda i: (deadline.get(tasks[i][1], 0.0), i)))
-    lock = threading.Lock()
+    cond = threading.Condition()
     futures: list[tuple[int, Future]] = []
-    broken = threading.Event()
-
-    def take(front: bool) -> Optional[int]:
-        with lock:
-            if not queue:
-                return None
-            return queue.popleft() if front else queue.pop()
+    state = {"claimed": 0, "broken": False}  # claimed: taken for the pool, not yet submitted
 
     def feed(_done: Optional[Future] = None) -> None:
-        if broken.is_set():
-            return
-        i = take(True)
-        if i is None:
-            return
+        with cond:
+            if state["broken"] or not queue:
+                return
+            i = queue.popleft()
+            state["claimed"] += 1
         try:
             f = ex.submit(_run_in_worker, (inst.scenario, tasks[i], time_limit))
         except (BrokenProcessPool, RuntimeError):
-            broken.set()
-            with lock:
+            with cond:
+                state["broken"] = True
                 queue.appendleft(i)
+                state["claimed"] -= 1
+                cond.notify_all()
             return
-        with lock:
+        with cond:
             futures.append((i, f))
+            state["claimed"] -= 1
+            cond.notify_all()
         f.add_done_callback(feed)
 
-    for _ in range(n - 1):
-        feed()
-    while True:
-        i = take(False)
-        if i is None:
-            break
-        results[i] = _run(tasks[i], inst, time_limit)
-    while True:  # the pool's last tasks (a callback may still add one)
-        with lock:
-            open_ = [(i, f) for i, f in futures if results[i] is None]
-        if not open_:
-            break
-        for i, f in open_:
+    try:
+        for _ in range(total - 1):
+            feed()
+        while True:
+            with cond:
+                if not queue:
+                    break
+                i = queue.pop()
+            results[i] = _run(tasks[i], inst, time_limit)
+        with cond:  # the queue is empty: no callback can claim a task any more
+            cond.wait_for(lambda: state["claimed"] == 0)
+            pending = list(futures)
+        for i, f in pending:
             try:
                 results[i] = f.result()
             except BrokenProcessPool:  # a worker died (killed, out of memory): run it here
-                broken.set()
-                _POOL.close()
+                state["broken"] = True
                 results[i] = _run(tasks[i], inst, time_limit)
-    for i in range(len(tasks)):  # anything the broken pool never took
-        if results[i] is None:
-            results[i] = _run(tasks[i], inst, time_limit)
-    return [r for r in results if r is not None]
+        for i, r in enumerate(results):  # what a broken pool never took
+            if r is None:
+                results[i] = _run(tasks[i], inst, time_limit)
+    finally:
+        with cond:
+            queue.clear()  # on an error here, stop feeding the pool
+        if state["broken"]:
+            _POOL.close()
+    assert all(r is not None for r in results)
+    return results  # type: ignore[return-value]
 
 
 # ---------------------------------------------------------------------------

@@ -93,3 +93,21 @@ def test_counterfactual_explains_a_goal_the_robot_cannot_do():
     assert cf.status == "infeasible" and cf.plan is None
     assert "cannot do g1" in cf.reason
     assert cf.infeasibility["best_success"]["g1"] == 0.0
+
+
+def test_a_dead_worker_costs_no_result(mixed):
+    import os
+    import signal
+
+    from planner.sensitivity import _POOL, relax_tasks, run_tasks
+
+    inst, base = mixed
+    tasks = relax_tasks(inst)
+    serial = [r.best.cost for r in run_tasks(inst, tasks, workers=1)]
+    run_tasks(inst, tasks[:2], workers=2)  # the pool is up
+    for pid in list(_POOL.executor._processes):
+        os.kill(pid, signal.SIGKILL)
+    again = run_tasks(inst, tasks, workers=2)
+    assert [r.best.cost for r in again] == serial
+    # and the next call gets a working pool again
+    assert [r.best.cost for r in run_tasks(inst, tasks, workers=2)] == serial
