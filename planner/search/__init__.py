@@ -4,6 +4,8 @@ from __future__ import annotations
 
 from typing import Optional
 
+import numpy as np
+
 from ..plan import EPS, Instance, evaluate
 from ..scenario import Scenario
 from .bnb import BranchAndBound, greedy_plan
@@ -11,6 +13,7 @@ from .stop import (
     AnyOf,
     Callbacks,
     Cancelled,
+    Clock,
     FunctionCallbacks,
     Infeasibility,
     MaxNodes,
@@ -37,8 +40,11 @@ def solve(problem: Instance | Scenario, *, time_limit: Optional[float] = None,
 
     With ``collect_band`` every feasible plan within the scenario's
     ``diversity.band`` of the optimum is kept (one per attempted order, the
-    cheapest action plan each, up to ``band_limit``) in ``result.band``."""
+    cheapest action plan each, up to ``band_limit``) in ``result.band``.
+    An infeasible result is explained within what is left of the time limit
+    (and stops on the same cancellation)."""
     inst = problem if isinstance(problem, Instance) else Instance.build(problem)
+    clock = Clock()
     crit = [c for c in (stop,
                         MaxRuntime(time_limit) if time_limit is not None else None,
                         MaxNodes(node_limit) if node_limit is not None else None) if c is not None]
@@ -49,7 +55,8 @@ def solve(problem: Instance | Scenario, *, time_limit: Optional[float] = None,
                        band_limit=div.band_limit, collect_band=collect_band,
                        incumbent_actions=greedy_plan(inst))
     if result.status == Status.INFEASIBLE and explain:
-        result.infeasibility = explain_infeasibility(inst)
+        budget = None if time_limit is None else max(0.05, time_limit - clock.elapsed())
+        result.infeasibility = explain_infeasibility(inst, time_limit=budget, stop=stop)
     return result
 
 
@@ -58,7 +65,9 @@ class _FirstFeasible:
         return progress.incumbent is not None
 
 
-def _feasible(inst: Instance, must: set[int], floors: dict[int, float]) -> bool:
+def _feasible(inst: Instance, must: set[int], floors: dict[int, float],
+              stop: Optional[StoppingCriterion]) -> Optional[bool]:
+    """Is there a plan meeting these constraints? None: stopped before knowing."""
     s = inst.scenario
     goals = []
     for k, g in enumerate(s.goals):
@@ -69,13 +78,27 @@ def _feasible(inst: Instance, must: set[int], floors: dict[int, float]) -> bool:
     cons = s.constraints.model_copy(update={
         "must_attempt": tuple(inst.goal_ids[k] for k in sorted(must))})
     variant = inst.with_scenario(s.model_copy(update={"goals": tuple(goals), "constraints": cons}))
-    r = BranchAndBound(variant).solve(stop=_FirstFeasible(), incumbent_actions=greedy_plan(variant))
-    return r.best is not None
+    first = _FirstFeasible()
+    r = BranchAndBound(variant).solve(stop=AnyOf(first, stop) if stop is not None else first,
+                                      incumbent_actions=greedy_plan(variant))
+    if r.best is not None:
+        return True
+    return False if r.status == Status.INFEASIBLE else None
+
+
+def best_success_bound(inst: Instance, g: int) -> float:
+    """The share of samples in which goal g could succeed at all: the robot
+    going for it straight from the start along the fastest chain of legs of
+    each sample (an upper bound for any plan)."""
+    bnb = BranchAndBound(inst)
+    t0 = np.full(inst.n_samples, inst.start_time)
+    row = g if inst.in_payload[g] else inst.n_goals + g
+    return float(np.count_nonzero(t0 <= bnb.Q[inst.start, row]) / inst.n_samples)
 
 
 def best_success_first(inst: Instance, g: int) -> float:
     """Best success of goal g if the robot did it first (after delivering a
-    payload item when its hands are full): an upper bound for any plan."""
+    payload item when its hands are full): a success some plan reaches."""
     G = inst.n_goals
     payload = [k for k in range(G) if inst.in_payload[k]]
     candidates: list[list[tuple[str, str]]] = []
@@ -93,27 +116,36 @@ def best_success_first(inst: Instance, g: int) -> float:
     return best
 
 
-def explain_infeasibility(inst: Instance) -> Infeasibility:
+def explain_infeasibility(inst: Instance, *, time_limit: Optional[float] = None,
+                          stop: Optional[StoppingCriterion] = None) -> Infeasibility:
     """Which constraints cannot hold together (a deletion filter over the
     must-attempt and minimum-success constraints yields an irreducible set),
-    with the best success reachable for each goal concerned."""
+    with the best success reachable for each goal concerned.  Given a time
+    limit or a stop, a constraint whose test is cut short is kept, and the
+    explanation says it may not be minimal."""
     ids = inst.goal_ids
+    clock = Clock()
     required = [k for k in range(inst.n_goals) if inst.must_attempt[k] or inst.in_payload[k]]
     atoms: list[tuple[str, int]] = [("must_attempt", k) for k in required if inst.must_attempt[k]]
     atoms += [("min_success", k) for k in required if inst.min_success[k] > EPS]
+    minimal = True
 
-    def feasible(kept: list[tuple[str, int]]) -> bool:
+    def feasible(kept: list[tuple[str, int]]) -> Optional[bool]:
         must = {k for kind, k in kept if kind == "must_attempt"}
         floors = {k: float(inst.min_success[k]) for kind, k in kept if kind == "min_success"}
-        return _feasible(inst, must, floors)
+        crit = [c for c in (stop, MaxRuntime(max(0.01, time_limit - clock.elapsed()))
+                            if time_limit is not None else None) if c is not None]
+        return _feasible(inst, must, floors, AnyOf(*crit) if crit else None)
 
     kept = list(atoms)
     for a in list(atoms):
         trial = [x for x in kept if x != a]
-        if not feasible(trial):
+        answer = feasible(trial)
+        if answer is None:
+            minimal = False  # not known: keep the constraint
+        elif not answer:
             kept = trial
-    goals = sorted({k for _, k in kept} | {k for k in required if inst.in_payload[k]
-                                           and any(kind == "min_success" and kk == k for kind, kk in kept)})
+    goals = sorted({k for _, k in kept})
     described = []
     for kind, k in kept:
         if kind == "must_attempt":
@@ -121,16 +153,20 @@ def explain_infeasibility(inst: Instance) -> Infeasibility:
         else:
             described.append(f"min_success {ids[k]} >= {inst.min_success[k]:.2f}")
     for k in required:
-        if inst.in_payload[k] and any(kk == k for _, kk in kept):
+        if inst.in_payload[k] and k in goals:
             described.append(f"{ids[k]} is on the robot and must be delivered")
-    best = {ids[k]: best_success_first(inst, k) for k in goals}
-    parts = [f"{ids[k]} at most {best[ids[k]]:.2f}" for k in goals]
+    best = {ids[k]: best_success_bound(inst, k) for k in goals}
+    first = {ids[k]: best_success_first(inst, k) for k in goals}
+    parts = [f"{ids[k]} at most {best[ids[k]]:.2f} ({first[ids[k]]:.2f} doing it first)"
+             for k in goals]
     if len(kept) == 1 and kept[0][0] == "min_success":
         k = kept[0][1]
         msg = (f"{ids[k]} cannot reach its minimum success {inst.min_success[k]:.2f}: "
-               f"the best reachable is {best[ids[k]]:.2f} (delivering it first)")
+               f"at most {best[ids[k]]:.2f} is possible ({first[ids[k]]:.2f} doing it first)")
     else:
         msg = ("these constraints cannot hold together: " + "; ".join(described)
-               + ". Best success reachable, doing each goal first: " + ", ".join(parts))
+               + ". Best success possible for each: " + ", ".join(parts))
+    if not minimal:
+        msg += " (the time limit cut the analysis short: the list may hold more than needed)"
     return Infeasibility(message=msg, constraints=described, best_success=best,
-                         goals=[ids[k] for k in goals])
+                         goals=[ids[k] for k in goals], first_success=first, minimal=minimal)

@@ -127,14 +127,15 @@ class BranchAndBound:
         il, de = inst.item_loc, inst.dest
         ps, pl = inst.pick_s, inst.place_s
         # success of an open goal in sample s is only possible if the time t at
-        # the node satisfies t <= Qpick[c, g, s] (c: where the robot stands)
+        # the node satisfies t <= Q[c, G + g, s] (c: where the robot stands)
         D = inst.t_max[:, None] - ps - pl - L[il, de]  # (G, N)
         avail_ok = inst.avail[:, None] <= D
-        self.Qpick = np.empty((m, G, self.N))
-        self.Qplace = np.empty((m, G, self.N))
+        # one table: rows 0..G-1 for goals carried (Qplace), G..2G-1 for goals
+        # still to pick (Qpick), so that one comparison bounds them all
+        self.Q = np.empty((m, 2 * G, self.N))
         for c in range(m):
-            self.Qpick[c] = np.where(avail_ok, D - L[c, il], -np.inf)
-            self.Qplace[c] = inst.t_max[:, None] - pl - L[c, de]
+            self.Q[c, :G] = inst.t_max[:, None] - pl - L[c, de]
+            self.Q[c, G:] = np.where(avail_ok, D - L[c, il], -np.inf)
         skip = inst.must_skip
         act_items = [(g, int(il[g])) for g in range(G) if not skip[g] and not inst.in_payload[g]]
         act_dests = [(g, int(de[g])) for g in range(G) if not skip[g]]
@@ -157,7 +158,6 @@ class BranchAndBound:
         self.allowed = [g for g in range(G) if not skip[g]]
         self.dist = dist
         # the same, as plain Python lists for the per-node loop
-        self.Q = np.concatenate([self.Qplace, self.Qpick], axis=1)  # (m, 2G, N)
         self.inv_n = 1.0 / self.N
         self._skipc = self.skipc.tolist()
         self._rw = self.rw.tolist()
@@ -225,7 +225,8 @@ class BranchAndBound:
         rw, skipc, ms = self.rw, self.skipc, self.ms
         dist = self.dist
         cap = inst.capacity
-        bandrec = _Band(band if collect_band else 0.0, band_limit) if collect_band else None
+        bandrec = _Band(band, band_limit) if collect_band else None
+        self.stats_dominated = self.stats_pruned = 0
 
         picked0 = 0
         for g in range(G):
@@ -277,7 +278,7 @@ class BranchAndBound:
                 dom[key] = [node]
                 return False
             for other in lst:
-                if other.accrued <= acc and not other.dead and (other.t <= t).all():
+                if other.accrued <= acc and (other.t <= t).all():
                     return True
             keep = []
             for other in lst:
@@ -415,14 +416,20 @@ class BranchAndBound:
                                       evaluate(inst, _to_actions(inst, n.actions())))
             else:
                 band_evals = [best_eval]
+            if status == Status.FEASIBLE and lower >= best_eval.cost - 1e-9 * max(1.0, best_eval.cost):
+                # stopped while the band was still being filled, but nothing
+                # open can beat the plan: the optimum itself is proven
+                status = Status.OPTIMAL
             if status == Status.OPTIMAL:
                 lower = best_eval.cost
             else:
                 lower = min(lower, best_eval.cost)
+        band_complete = bandrec is not None and stopped_by is None
         return SolveResult(
             status=status, best=best_eval, nodes=nodes, elapsed_s=clock.elapsed(),
             lower_bound=float(lower),  # +inf when proven infeasible
             band=band_evals, first_incumbent_s=first_inc_s, stopped_by=stopped_by,
+            band_complete=band_complete,
             dominated=self.stats_dominated, pruned=self.stats_pruned,
         )
 

@@ -83,7 +83,7 @@ class Cancelled:
 
 
 class AnyOf:
-    def __init__(self, *criteria: StoppingCriterion):
+    def __init__(self, *criteria: Optional[StoppingCriterion]):
         self.criteria = [c for c in criteria if c is not None]
 
     def __call__(self, progress: Progress) -> bool:
@@ -127,12 +127,15 @@ class Infeasibility:
 
     message: str
     constraints: list[str]  # the constraints that cannot hold together
-    best_success: dict[str, float]  # goal id -> best success reachable
+    best_success: dict[str, float]  # goal id -> the most any plan could reach (upper bound)
     goals: list[str] = field(default_factory=list)
+    first_success: dict[str, float] = field(default_factory=dict)  # reached doing it first
+    minimal: bool = True  # False: a time limit cut the analysis short
 
     def to_dict(self) -> dict[str, Any]:
         return {"message": self.message, "constraints": list(self.constraints),
-                "goals": list(self.goals), "best_success": dict(self.best_success)}
+                "goals": list(self.goals), "best_success": dict(self.best_success),
+                "first_success": dict(self.first_success), "minimal": self.minimal}
 
 
 @dataclass
@@ -146,6 +149,7 @@ class SolveResult:
     infeasibility: Optional[Infeasibility] = None
     first_incumbent_s: Optional[float] = None
     stopped_by: Optional[str] = None  # "limit", "cancelled" or "memory" when stopped early
+    band_complete: bool = False  # the band was collected and the search ran to its end
     dominated: int = 0
     pruned: int = 0
 
@@ -157,4 +161,5 @@ class SolveResult:
         return {"nodes": self.nodes, "elapsed_s": self.elapsed_s,
                 "lower_bound": self.lower_bound, "gap": self.gap,
                 "first_incumbent_s": self.first_incumbent_s, "stopped_by": self.stopped_by,
+                "band_complete": self.band_complete,
                 "pruned": self.pruned, "dominated": self.dominated}
