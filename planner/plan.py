@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
-from typing import Any, Iterable, Sequence
+from typing import Any, Optional, Sequence
 
 import numpy as np
 
@@ -208,14 +208,62 @@ class Trace:
     load_after: list[int]
 
 
-def simulate(inst: Instance, coded: Sequence[tuple[int, int]]) -> Trace:
+def _check_rules(inst: Instance, coded: Sequence[tuple[int, int]]) -> tuple[list[bool], list[str]]:
+    """Which actions are valid (a pick of a goal not on the robot, a place of
+    one on it), and every rule of section 4 the plan breaks."""
+    ids = inst.goal_ids
+    violations: list[str] = []
+    valid: list[bool] = []
+    picked = inst.in_payload.copy()
+    carried = inst.in_payload.copy()
+    placed = np.zeros(inst.n_goals, dtype=bool)
+    load = int(carried.sum())
+    for k, (kind, g) in enumerate(coded):
+        gid = ids[g]
+        if inst.must_skip[g]:
+            violations.append(f"action {k + 1}: {gid} is in must_skip")
+        if kind == 0:
+            ok = not picked[g]
+            if not ok:
+                what = "is already on the robot" if inst.in_payload[g] else "is picked twice"
+                violations.append(f"action {k + 1}: {gid} {what}")
+            else:
+                picked[g] = carried[g] = True
+                load += 1
+                if load > inst.capacity:
+                    violations.append(f"action {k + 1}: picking {gid} makes the load {load}, "
+                                      f"above the capacity {inst.capacity}")
+        else:
+            ok = bool(carried[g])
+            if not ok:
+                why = "placed twice" if placed[g] else "placed before it is picked"
+                violations.append(f"action {k + 1}: {gid} is {why}")
+            else:
+                carried[g] = False
+                placed[g] = True
+                load -= 1
+        valid.append(ok)
+    for g in range(inst.n_goals):
+        if carried[g]:
+            violations.append(f"{ids[g]} is picked but never placed")
+        if inst.must_attempt[g] and not placed[g]:
+            violations.append(f"{ids[g]} is in must_attempt but not placed")
+    return valid, violations
+
+
+def simulate(inst: Instance, coded: Sequence[tuple[int, int]],
+             valid: Optional[Sequence[bool]] = None) -> Trace:
+    """Times of every action in every sample; the load changes only with the
+    valid actions (see ``_check_rules``)."""
+    if valid is None:
+        valid = _check_rules(inst, coded)[0]
     N = inst.n_samples
     T = inst.world.T
     loc = inst.start
     t = np.full(N, inst.start_time)
     load = int(inst.in_payload.sum())
     tr = Trace([], [], [], [], [], [])
-    for kind, g in coded:
+    for (kind, g), ok in zip(coded, valid):
         target = int(inst.item_loc[g] if kind == 0 else inst.dest[g])
         tr.loc_before.append(loc)
         t = t + T[loc, target]
@@ -223,13 +271,13 @@ def simulate(inst: Instance, coded: Sequence[tuple[int, int]]) -> Trace:
         if kind == 0:
             ready = np.maximum(t, inst.avail[g])
             end = ready + inst.pick_s
-            load += 1
+            load += ok
         else:
             # t = max(t + place_s, t_min): the robot waits when early
             end = np.maximum(t + inst.place_s, inst.t_min[g])
             ready = end - inst.place_s
             ready = np.maximum(ready, t)
-            load -= 1
+            load -= ok
         tr.t_ready.append(ready)
         tr.t_end.append(end)
         tr.load_after.append(load)
@@ -240,66 +288,41 @@ def simulate(inst: Instance, coded: Sequence[tuple[int, int]]) -> Trace:
 
 
 def evaluate(inst: Instance, actions: Sequence[Action]) -> Evaluation:
-    """Cost, human and robot parts, success per goal, feasibility, violations."""
+    """Cost, human and robot parts, success per goal, feasibility, violations.
+
+    A goal counts as attempted when a valid place delivers it; its success is
+    read at that place, and its robot distance is the legs before its valid
+    pick and place."""
     coded = _check_actions(inst, actions)
     ids = inst.goal_ids
     G = inst.n_goals
-    violations: list[str] = []
-    picked = inst.in_payload.copy()
-    placed = np.zeros(G, dtype=bool)
-    placed_order: list[int] = []
-    load = int(picked.sum())
-    for k, (kind, g) in enumerate(coded):
-        gid = ids[g]
-        if inst.must_skip[g]:
-            violations.append(f"action {k + 1}: {gid} is in must_skip")
-        if kind == 0:
-            if picked[g]:
-                what = "is already on the robot" if inst.in_payload[g] else "is picked twice"
-                violations.append(f"action {k + 1}: {gid} {what}")
-            picked[g] = True
-            load += 1
-            if load > inst.capacity:
-                violations.append(f"action {k + 1}: picking {gid} makes the load {load}, "
-                                  f"above the capacity {inst.capacity}")
-        else:
-            if not picked[g] or placed[g]:
-                why = "placed twice" if placed[g] else "placed before it is picked"
-                violations.append(f"action {k + 1}: {gid} is {why}")
-            else:
-                placed[g] = True
-                placed_order.append(g)
-            load -= 1
-    for g in range(G):
-        if picked[g] and not placed[g]:
-            violations.append(f"{ids[g]} is picked but never placed")
-        if inst.must_attempt[g] and not placed[g]:
-            violations.append(f"{ids[g]} is in must_attempt but not placed")
-
-    tr = simulate(inst, coded)
+    valid, violations = _check_rules(inst, coded)
+    tr = simulate(inst, coded, valid)
     N = inst.n_samples
     dist = inst.world.dist
     success = np.zeros(G)
+    placed = np.zeros(G, dtype=bool)
+    placed_order: list[int] = []
     arrival: dict[str, np.ndarray] = {}
     leg = np.zeros(G)
-    counted: set[int] = set()
-    for k, (kind, g) in enumerate(coded):
+    for k, ((kind, g), ok) in enumerate(zip(coded, valid)):
+        if not ok:
+            continue
         leg[g] += dist[tr.loc_before[k], tr.loc_after[k]]
-        if kind == 1 and placed[g] and g not in counted:
-            counted.add(g)
-            arr = tr.t_end[k]
-            arrival[ids[g]] = arr
-            success[g] = np.count_nonzero(arr <= inst.t_max[g]) / N
+        if kind == 1:
+            placed[g] = True
+            placed_order.append(g)
+            arrival[ids[g]] = tr.t_end[k]
+            success[g] = np.count_nonzero(tr.t_end[k] <= inst.t_max[g]) / N
     for g in placed_order:
         if success[g] < inst.min_success[g] - EPS:
             violations.append(
                 f"{ids[g]}: success {success[g]:.3f} is below its minimum {inst.min_success[g]:.3f}")
     human = float(np.sum(inst.skip_cost * (1.0 - success)))
     robot = float(np.sum((inst.robot_weight * leg)[placed]))
-    attempted = [ids[g] for g in placed_order]
     return Evaluation(
         actions=[(PICK if kind == 0 else PLACE, ids[g]) for kind, g in coded],
-        attempted=attempted,
+        attempted=[ids[g] for g in placed_order],
         skipped=[ids[g] for g in range(G) if not placed[g]],
         cost=human + robot,
         human_cost=human,
@@ -363,10 +386,6 @@ def task_plan(inst: Instance, actions: Sequence[Action]) -> list[dict[str, Any]]
             extra["t_max"] = float(inst.t_max[g])
         step(PICK if kind == 0 else PLACE, g, b, tr.t_end[k], **extra)
     return steps
-
-
-def actions_from(seq: Iterable[tuple[int, int]], inst: Instance) -> list[Action]:
-    return [(PICK if k == 0 else PLACE, inst.goal_ids[g]) for k, g in seq]
 
 
 def is_close(a: float, b: float) -> bool:

@@ -417,3 +417,23 @@ def test_plan_object_has_the_keys_of_the_cli_contract(two_goals):
     assert d["cost"] == pytest.approx(d["human_cost"] + d["robot_cost"])
     assert set(d["success"]) == {"g1", "g2"}
     assert "feasible" not in ev.to_dict()
+
+
+def test_an_invalid_place_neither_frees_capacity_nor_delivers(two_goals):
+    doc = two_goals()
+    doc["robot"]["capacity"] = 1
+    inst = build(doc)
+    ev = evaluate(inst, [("place", "g2"), ("pick", "g1"), ("pick", "g2"), ("place", "g1"),
+                         ("place", "g2")])
+    assert any("placed before it is picked" in v for v in ev.violations)
+    assert any("picking g2 makes the load 2" in v for v in ev.violations)
+    assert not ev.feasible
+
+
+def test_success_is_read_at_the_valid_place(two_goals):
+    inst = build(two_goals())
+    good = evaluate(inst, [("pick", "g1"), ("place", "g1")])
+    odd = evaluate(inst, [("place", "g1"), ("pick", "g1"), ("place", "g1")])
+    assert odd.attempted == ["g1"]
+    assert odd.arrival["g1"].min() > good.arrival["g1"].min()  # delivered by the second place
+    assert not odd.feasible
