@@ -48,8 +48,9 @@ class Grid:
         return divmod(int(c), self.ny)
 
     def cell_of(self, x: float, y: float) -> int:
-        i = min(int(math.floor(x / self.cell_m)), self.nx - 1)
-        j = min(int(math.floor(y / self.cell_m)), self.ny - 1)
+        # a hair of tolerance: 0.3 / 0.1 is 2.9999999999999996 in floating point
+        i = min(int(math.floor(x / self.cell_m + 1e-9)), self.nx - 1)
+        j = min(int(math.floor(y / self.cell_m + 1e-9)), self.ny - 1)
         return self.index(i, j)
 
     def centre(self, c: int) -> tuple[float, float]:

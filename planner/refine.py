@@ -86,6 +86,10 @@ def check_inputs(scenario: Scenario, inputs: Sequence[HumanInput]) -> list[Probl
         if g is None:
             out.append(Problem(f"{where}.goal", f"unknown goal {inp.goal!r}"))
             continue
+        if inp.t_max is not None and inp.kind != "x1":
+            out.append(Problem(f"{where}.t_max", f"{inp.kind} takes no deadline"))
+        if inp.min_success is not None and inp.kind != "x4":
+            out.append(Problem(f"{where}.min_success", f"{inp.kind} takes no probability"))
         if inp.kind == "x1":
             if inp.t_max is None:
                 out.append(Problem(f"{where}.t_max", f"x1 needs the new deadline for {inp.goal}"))
@@ -118,6 +122,8 @@ def apply_inputs(scenario: Scenario, inputs: Sequence[HumanInput]) -> Scenario:
     """The scenario with the inputs applied in order (validated); the input
     scenario is not changed."""
     problems = check_inputs(scenario, inputs)
+    if not inputs:
+        problems.append(Problem("inputs", "no input given"))
     if problems:
         raise ScenarioError(problems)
     goals = {g.id: g for g in scenario.goals}

@@ -48,7 +48,8 @@ class World:
 
 
 def cell_inverse_speeds(scenario: "Scenario", grid, n: int, seed: int) -> tuple[np.ndarray, np.ndarray, tuple[np.ndarray, ...]]:
-    """(cells, inv) where inv[s, k] is 1/speed of zone cell cells[k] in sample s."""
+    """(cells, inv, zone_cells): inv[s, k] is 1/speed of zone cell cells[k] in
+    sample s; zone_cells[z] are the cells zone z covers."""
     v_max = scenario.robot.v_max
     v_min = scenario.simulation.v_min
     rng = np.random.default_rng(seed)

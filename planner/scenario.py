@@ -26,6 +26,8 @@ from pydantic import (
 from pydantic_core import PydanticCustomError
 
 MAX_SAMPLES = 100_000
+MAX_CELLS = 1_000_000  # grid cells of a floor
+MAX_BANK_BYTES = 4 * 2**30  # the leg-time bank T and its lower bounds, in memory
 
 
 class _Model(BaseModel):
@@ -318,14 +320,25 @@ def check(s: Scenario) -> list[Problem]:
             out.append(Problem(f"floor.{name}",
                                f"{_num(v)} is not a whole multiple of cell_m {_num(f.cell_m)}"))
     grid_ok = not out
+    if grid_ok:
+        cells = round(f.width_m / f.cell_m) * round(f.height_m / f.cell_m)
+        if cells > MAX_CELLS:
+            out.append(Problem("floor.cell_m",
+                               f"{_num(f.cell_m)} makes {cells:,} cells; at most {MAX_CELLS:,} "
+                               "are supported (use larger cells)"))
+            grid_ok = False
+    bank = 2 * 8 * len(s.locations) ** 2 * s.simulation.samples
+    if bank > MAX_BANK_BYTES:
+        out.append(Problem("simulation.samples",
+                           f"{s.simulation.samples} samples of {len(s.locations)} locations need "
+                           f"{bank / 2**30:.1f} GiB of leg times; at most "
+                           f"{MAX_BANK_BYTES / 2**30:.0f} GiB are supported"))
 
     def dupes(kind: str, ids: list[str]) -> set[str]:
         seen: set[str] = set()
-        bad: set[str] = set()
         for i, x in enumerate(ids):
             if x in seen:
                 out.append(Problem(f"{kind}[{i}].id", f"duplicate id {x!r}"))
-                bad.add(x)
             seen.add(x)
         return seen
 
@@ -408,7 +421,7 @@ def check(s: Scenario) -> list[Problem]:
             cell = grid.cell_of(loc.x, loc.y)
             if grid.blocked[cell]:
                 out.append(Problem(f"locations[{i}]",
-                                   f"({_num(loc.x)}, {_num(loc.y)}) lies inside an obstacle"))
+                                   f"({_num(loc.x)}, {_num(loc.y)}) is in a cell an obstacle blocks"))
                 continue
             cells[loc.id] = cell
         if s.robot.start in cells:

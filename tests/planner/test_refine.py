@@ -126,3 +126,10 @@ def test_parse_command(s):
     for bad in ("x5 g1", "x1 g3", "x1 g3 soon", "x1 g3 10:75", "x4 g3 lots", "x2", ";"):
         with pytest.raises(ScenarioError):
             parse_command(s, bad)
+
+
+def test_an_input_carries_only_its_own_value(s):
+    with pytest.raises(ScenarioError, match="takes no deadline"):
+        apply_input(s, HumanInput(kind="x2", goal="g1", t_max=100))
+    with pytest.raises(ScenarioError, match="no input given"):
+        History.start(s).add([])

@@ -386,3 +386,14 @@ def test_spec_example_round_trips_through_json():
     s = parse_scenario(copy.deepcopy(SPEC_EXAMPLE))
     again = parse_scenario(json.loads(s.to_json()))
     assert again == s
+
+
+def test_a_floor_too_fine_or_a_bank_too_large_is_refused_before_building_it(make_doc, problems_of):
+    doc = make_doc()
+    doc["floor"] = {"width_m": 10000, "height_m": 10000, "cell_m": 1}
+    doc["locations"] = [dict(l, x=l["x"], y=l["y"]) for l in doc["locations"]]
+    assert any(p.path == "floor.cell_m" and "100,000,000 cells" in p.message for p in problems_of(doc))
+    doc = make_doc()
+    doc["locations"] += [{"id": f"X{k}", "x": 5 + k % 3, "y": 5} for k in range(200)]
+    doc["simulation"] = {"samples": 100000}
+    assert any(p.path == "simulation.samples" and "GiB" in p.message for p in problems_of(doc))
