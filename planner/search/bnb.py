@@ -218,12 +218,6 @@ class BranchAndBound:
         clock = Clock()
         cb = callbacks or Callbacks()
         G, N = self.G, self.N
-        T = self.T
-        il, de = inst.item_loc, inst.dest
-        avail, tmin, tmax = inst.avail, inst.t_min, inst.t_max
-        ps, pl = inst.pick_s, inst.place_s
-        rw, skipc, ms = self.rw, self.skipc, self.ms
-        dist = self.dist
         cap = inst.capacity
         bandrec = _Band(band, band_limit) if collect_band else None
         self.stats_dominated = self.stats_pruned = 0
@@ -319,23 +313,14 @@ class BranchAndBound:
             for g in self.allowed:
                 bit = 1 << g
                 if picked & bit and not placed & bit:
-                    d = int(de[g])
-                    tn = np.maximum(t + T[loc, d] + pl, tmin[g])
-                    P = np.count_nonzero(tn <= tmax[g]) / N
-                    if P < ms[g]:
-                        continue  # failed goal: nothing below can be feasible
-                    a = acc + skipc[g] * (1.0 - P) + rw[g] * dist[loc, d]
-                    children.append((d, picked, placed | bit, load - 1, tn, a, (1, g),
-                                     node.order + (g,)))
+                    c = self._step(loc, t, picked, placed, load, acc, node.order, 1, g)
+                    if c is not None:  # None: a failed goal, nothing below is feasible
+                        children.append(c)
             if load < cap:
                 for g in self.allowed:
-                    bit = 1 << g
-                    if not picked & bit:
-                        i = int(il[g])
-                        tn = np.maximum(t + T[loc, i], avail[g]) + ps
-                        a = acc + rw[g] * dist[loc, i]
-                        children.append((i, picked | bit, placed, load + 1, tn, a, (0, g),
-                                         node.order))
+                    if not (picked >> g) & 1:
+                        children.append(self._step(loc, t, picked, placed, load, acc,
+                                                   node.order, 0, g))
             th = threshold()
             kept = []
             for (cl, cp, cpl, cload, tn, a, action, order) in children:
@@ -433,33 +418,38 @@ class BranchAndBound:
             dominated=self.stats_dominated, pruned=self.stats_pruned,
         )
 
+    def _step(self, loc: int, t: np.ndarray, picked: int, placed: int, load: int,
+              acc: float, order: tuple, kind: int, g: int) -> Optional[tuple]:
+        """The state after one more action (section 4's execution rules), or
+        None when it places a goal below its minimum success."""
+        inst = self.inst
+        if kind == 0:
+            i = int(inst.item_loc[g])
+            tn = np.maximum(t + self.T[loc, i], inst.avail[g]) + inst.pick_s
+            return (i, picked | (1 << g), placed, load + 1, tn,
+                    acc + self.rw[g] * self.dist[loc, i], (0, g), order)
+        d = int(inst.dest[g])
+        tn = np.maximum(t + self.T[loc, d] + inst.place_s, inst.t_min[g])
+        P = np.count_nonzero(tn <= inst.t_max[g]) / self.N
+        if P < self.ms[g]:
+            return None
+        return (d, picked, placed | (1 << g), load - 1, tn,
+                acc + self.skipc[g] * (1.0 - P) + self.rw[g] * self.dist[loc, d], (1, g),
+                order + (g,))
+
     def _seed(self, actions, offer) -> None:
         """Offer a known plan (e.g. a greedy one) as the first incumbent."""
         inst = self.inst
-        node = None
         picked = sum(1 << g for g in range(self.G) if inst.in_payload[g])
-        t = np.full(self.N, inst.start_time)
-        loc, placed, load, acc, order = inst.start, 0, bin(picked).count("1"), 0.0, ()
+        state = (inst.start, picked, 0, bin(picked).count("1"), np.full(self.N, inst.start_time),
+                 0.0, None, ())
+        node = None
         for kind, g in actions:
-            if kind == 0:
-                i = int(inst.item_loc[g])
-                t = np.maximum(t + self.T[loc, i], inst.avail[g]) + inst.pick_s
-                acc += self.rw[g] * self.dist[loc, i]
-                picked |= 1 << g
-                load += 1
-                loc = i
-            else:
-                d = int(inst.dest[g])
-                t = np.maximum(t + self.T[loc, d] + inst.place_s, inst.t_min[g])
-                P = np.count_nonzero(t <= inst.t_max[g]) / self.N
-                if P < self.ms[g]:
-                    return
-                acc += self.skipc[g] * (1.0 - P) + self.rw[g] * self.dist[loc, d]
-                placed |= 1 << g
-                load -= 1
-                loc = d
-                order = order + (g,)
-            node = _Node(loc, picked, placed, load, t, acc, node, (kind, g), order, 0.0, 0)
+            loc, picked, placed, load, t, acc, _, order = state
+            state = self._step(loc, t, picked, placed, load, acc, order, kind, g)
+            if state is None:
+                return
+            node = _Node(*state[:6], node, state[6], state[7], 0.0, 0)
         if node is not None:
             offer(node)
 
