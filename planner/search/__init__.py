@@ -86,14 +86,16 @@ def _feasible(inst: Instance, must: set[int], floors: dict[int, float],
     return False if r.status == Status.INFEASIBLE else None
 
 
-def best_success_bound(inst: Instance, g: int) -> float:
-    """The share of samples in which goal g could succeed at all: the robot
-    going for it straight from the start along the fastest chain of legs of
-    each sample (an upper bound for any plan)."""
-    bnb = BranchAndBound(inst)
+def best_success_bounds(inst: Instance, goals: list[int]) -> list[float]:
+    """For each goal, the share of samples in which it could succeed at all:
+    the robot going for it straight from the start along the fastest chain of
+    legs of each sample (an upper bound for any plan)."""
+    if not goals:
+        return []
+    Q = BranchAndBound(inst).Q[inst.start]  # the search's success limits, built once
     t0 = np.full(inst.n_samples, inst.start_time)
-    row = g if inst.in_payload[g] else inst.n_goals + g
-    return float(np.count_nonzero(t0 <= bnb.Q[inst.start, row]) / inst.n_samples)
+    rows = [g if inst.in_payload[g] else inst.n_goals + g for g in goals]
+    return (np.count_nonzero(t0 <= Q[rows], axis=1) / inst.n_samples).tolist()
 
 
 def best_success_first(inst: Instance, g: int) -> float:
@@ -155,7 +157,7 @@ def explain_infeasibility(inst: Instance, *, time_limit: Optional[float] = None,
     for k in required:
         if inst.in_payload[k] and k in goals:
             described.append(f"{ids[k]} is on the robot and must be delivered")
-    best = {ids[k]: best_success_bound(inst, k) for k in goals}
+    best = dict(zip((ids[k] for k in goals), best_success_bounds(inst, goals)))
     first = {ids[k]: best_success_first(inst, k) for k in goals}
     parts = [f"{ids[k]} at most {best[ids[k]]:.2f} ({first[ids[k]]:.2f} doing it first)"
              for k in goals]

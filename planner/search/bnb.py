@@ -146,26 +146,20 @@ class BranchAndBound:
 
         spick = np.array([static_lb(int(il[g]), g) for g in range(G)])
         splace = np.array([static_lb(int(de[g]), g) for g in range(G)])
+        # per-goal constants as plain Python lists: the per-node loops index
+        # them one goal at a time, which lists do faster than numpy arrays
         # least robot distance of the legs still to come, by where the robot stands
-        self.pick_lb = np.minimum(dist[:, il].T, spick[:, None])  # (G, m)
-        self.place_lb_carried = np.minimum(dist[:, de].T, splace[:, None])  # (G, m)
-        self.place_lb_open = np.minimum(dist[il, de], splace)  # (G,)
-        self.skipc = inst.skip_cost
-        self.rw = inst.robot_weight
-        self.ms = inst.min_success - EPS
-        self.must = inst.must_attempt
-        self.base = float(self.skipc[skip].sum())  # must-skip goals always cost this
+        self.pick_lb = np.minimum(dist[:, il].T, spick[:, None]).tolist()  # [g][loc]
+        self.place_lb_carried = np.minimum(dist[:, de].T, splace[:, None]).tolist()  # [g][loc]
+        self.place_lb_open = np.minimum(dist[il, de], splace).tolist()  # [g]
+        self.skipc = inst.skip_cost.tolist()
+        self.rw = inst.robot_weight.tolist()
+        self.ms = (inst.min_success - EPS).tolist()
+        self.must = inst.must_attempt.tolist()
+        self.base = float(inst.skip_cost[skip].sum())  # must-skip goals always cost this
         self.allowed = [g for g in range(G) if not skip[g]]
         self.dist = dist
-        # the same, as plain Python lists for the per-node loop
         self.inv_n = 1.0 / self.N
-        self._skipc = self.skipc.tolist()
-        self._rw = self.rw.tolist()
-        self._ms = self.ms.tolist()
-        self._must = self.must.tolist()
-        self._pick_lb = self.pick_lb.tolist()
-        self._place_lb_carried = self.place_lb_carried.tolist()
-        self._place_lb_open = self.place_lb_open.tolist()
         self.stats_dominated = 0
         self.stats_pruned = 0
 
@@ -178,7 +172,7 @@ class BranchAndBound:
         P = ((t <= self.Q[loc]).sum(axis=1) * self.inv_n).tolist()
         G = self.G
         lb = accrued + self.base
-        skipc, rw, ms, must = self._skipc, self._rw, self._ms, self._must
+        skipc, rw, ms, must = self.skipc, self.rw, self.ms, self.must
         for g in self.allowed:
             if (picked >> g) & 1:
                 if (placed >> g) & 1:
@@ -186,7 +180,7 @@ class BranchAndBound:
                 p = P[g]
                 if p < ms[g]:
                     return None
-                lb += skipc[g] * (1.0 - p) + rw[g] * self._place_lb_carried[g][loc]
+                lb += skipc[g] * (1.0 - p) + rw[g] * self.place_lb_carried[g][loc]
             else:
                 p = P[G + g]
                 if p < ms[g]:
@@ -194,7 +188,7 @@ class BranchAndBound:
                         return None
                     lb += skipc[g]
                     continue
-                att = skipc[g] * (1.0 - p) + rw[g] * (self._pick_lb[g][loc] + self._place_lb_open[g])
+                att = skipc[g] * (1.0 - p) + rw[g] * (self.pick_lb[g][loc] + self.place_lb_open[g])
                 lb += att if must[g] or att < skipc[g] else skipc[g]
         return lb
 
