@@ -37,7 +37,7 @@ import numpy as np
 
 from .plan import Evaluation, Instance, evaluate, is_close, parse_actions, task_plan
 from .presets import ASSIGNMENTS, load_preset, preset_names
-from .refine import KINDS, History, Revision, parse_command
+from .refine import KINDS, History, Revision, fmt_mmss, parse_command
 from .review import PlanDiff, Review, compare, diverse_plans, pairwise, review
 from .scenario import (
     Diversity,
@@ -79,16 +79,6 @@ def fmt_pct(x: Optional[float], digits: int = 1) -> str:
 
 def fmt_prob(p: Optional[float]) -> str:
     return "-" if p is None else f"{p:.3f}"
-
-
-def fmt_mmss(seconds: Optional[float]) -> str:
-    """Seconds as minutes:seconds, rounded to the second (750 -> '12:30')."""
-    if seconds is None or not math.isfinite(seconds):
-        return "-"
-    s = int(round(seconds))
-    sign = "-" if s < 0 else ""
-    m, s = divmod(abs(s), 60)
-    return f"{sign}{m}:{s:02d}"
 
 
 def fmt_window(t_min: float, t_max: float) -> str:

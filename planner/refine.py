@@ -16,6 +16,7 @@ undoing is a new revision too.
 
 from __future__ import annotations
 
+import math
 import re
 from dataclasses import dataclass, field
 from typing import Any, Literal, Optional, Sequence
@@ -45,7 +46,7 @@ class HumanInput(BaseModel):
 
     def describe(self) -> str:
         if self.kind == "x1":
-            return f"x1({self.goal}, t_max {_mmss(self.t_max)})"
+            return f"x1({self.goal}, t_max {fmt_mmss(self.t_max)})"
         if self.kind == "x4":
             return f"x4({self.goal}, min success {self.min_success:g})"
         return f"{self.kind}({self.goal})"
@@ -67,11 +68,14 @@ def set_min_success(goal: str, delta: float) -> HumanInput:
     return HumanInput(kind="x4", goal=goal, min_success=delta)
 
 
-def _mmss(t: Optional[float]) -> str:
-    if t is None:
-        return "?"
-    t = int(round(t))
-    return f"{t // 60}:{t % 60:02d}"
+def fmt_mmss(seconds: Optional[float]) -> str:
+    """Seconds as minutes:seconds, rounded to the second (750 -> '12:30')."""
+    if seconds is None or not math.isfinite(seconds):
+        return "-"
+    s = int(round(seconds))
+    sign = "-" if s < 0 else ""
+    m, s = divmod(abs(s), 60)
+    return f"{sign}{m}:{s:02d}"
 
 
 def check_inputs(scenario: Scenario, inputs: Sequence[HumanInput]) -> list[Problem]:

@@ -19,7 +19,8 @@ from concurrent.futures.process import BrokenProcessPool
 from dataclasses import dataclass, field
 from typing import Any, Optional, Sequence
 
-from .plan import SUCCESS_TOL, Evaluation, Instance, evaluate
+from .plan import Evaluation, Instance, evaluate
+from .review import compare
 from .scenario import replace_goal
 from .search import SolveResult, solve
 
@@ -211,7 +212,8 @@ def reduction(base: Optional[float], relaxed: Optional[float]) -> Optional[float
         return None
     if base <= 1e-12:
         return 0.0
-    return (base - relaxed) / base * 100.0
+    red = (base - relaxed) / base * 100.0
+    return 0.0 if abs(red) < 1e-9 else red  # equal costs up to rounding
 
 
 def relax_tasks(inst: Instance) -> list[tuple]:
@@ -240,8 +242,6 @@ def sensitivity_from(inst: Instance, base: SolveResult, tasks: Sequence[tuple],
     for (kind, gid, t_max), r in zip(tasks, results):
         cost = r.best.cost if r.best is not None else None
         red = reduction(base_cost, cost)
-        if red is not None and abs(red) < 1e-9:
-            red = 0.0
         changed = (r.best is None) != (base.best is None)
         if r.best is not None and base.best is not None and r.best.actions != base.best.actions:
             # a tied optimum is no change: the current plan, run under the
@@ -310,15 +310,11 @@ def explain_skip(best: Evaluation, gid: str, r: SolveResult) -> Counterfactual:
                + (f": {r.infeasibility.message}" if r.infeasibility is not None else ""))
         return Counterfactual(gid, r.status.value, None, None, None, None, [], [], why, inf)
     p = r.best
-    drops = []
-    for g, before in best.success.items():
-        if g == gid:
-            continue
-        after = p.success.get(g, 0.0)
-        if before - after >= SUCCESS_TOL:
-            drops.append({"goal": g, "before": before, "after": after, "drop": before - after})
-    drops.sort(key=lambda d: (-d["drop"], d["goal"]))
-    dropped = [g for g in best.attempted if g not in p.attempted]
+    diff = compare(best, p, list(best.success))
+    drops = sorted(({"goal": c["goal"], "before": c["before"], "after": c["after"],
+                     "drop": -c["change"]} for c in diff.success_changes if c["change"] < 0),
+                   key=lambda d: (-d["drop"], d["goal"]))
+    dropped = diff.person_takes
     change = p.cost - best.cost
     parts = [f"doing {gid} (success {p.success[gid]:.2f}) costs {change:+.1f}"]
     if dropped:
