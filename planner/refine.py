@@ -4,14 +4,19 @@ history.
 Each input is a pure function from a scenario's constraints to new ones:
 
 =====  ==================================  =====================================
-x1     increase a goal's deadline          ``t_max(g) = t2`` (t2 >= t_min)
-x2     the robot must do a goal            g into must_attempt (out of must_skip)
-x3     the robot may skip a goal           g into must_skip (out of must_attempt)
-x4     a goal's minimum success            ``min_success(g) = delta`` in [0, 1]
+x1     a later deadline for a goal         ``t_max(g) = t2`` (t2 >= t_min)
+x2     the robot must attempt a goal       g into must_attempt (out of must_skip)
+x3     the robot skips a goal, the         g into must_skip (out of must_attempt):
+       person takes it over                the paper's skip set
+x4     a goal's minimum success when the   ``min_success(g) = delta`` in [0, 1];
+       robot attempts it                   add x2 to make the robot attempt it
 =====  ==================================  =====================================
 
 A batch of inputs makes one revision.  Revisions are never overwritten:
-undoing is a new revision too.
+undoing, and going back to an earlier revision (goto), make new revisions
+too.  Problems with inputs read as the person typed them
+(``x1 g4 1:00: 1:00 is before the window opens at 10:50``), with the path of
+the field (``inputs[0].t_max``) for callers that send JSON.
 """
 
 from __future__ import annotations
@@ -26,10 +31,11 @@ from pydantic import BaseModel, ConfigDict, Field
 from .scenario import Problem, Scenario, ScenarioError, revalidate
 
 KINDS = {
-    "x1": "increase goal's upper bound deadline",
-    "x2": "robot must complete goal",
-    "x3": "robot can skip goal",
-    "x4": "set goal's minimum probability of success",
+    "x1": "a later deadline: the goal's window closes at TIME (its t_max)",
+    "x2": "the robot must attempt the goal (it goes into must_attempt)",
+    "x3": "the robot skips this goal, the person takes it over (it goes into must_skip)",
+    "x4": ("minimum probability of success when the robot attempts the goal "
+           "(add x2 GOAL to make it attempt it)"),
 }
 
 
@@ -50,6 +56,13 @@ class HumanInput(BaseModel):
         if self.kind == "x4":
             return f"x4({self.goal}, min success {self.min_success:g})"
         return f"{self.kind}({self.goal})"
+
+    def typed(self) -> str:
+        """The input as it is typed at the ``refine>`` prompt (``x1 g4 28:29``)."""
+        value = {"x1": self.t_max, "x4": self.min_success}.get(self.kind)
+        if value is None:
+            return f"{self.kind} {self.goal}"
+        return f"{self.kind} {self.goal} " + (fmt_mmss(value) if self.kind == "x1" else _num(value))
 
 
 def relax_deadline(goal: str, t_max: float) -> HumanInput:
@@ -78,48 +91,68 @@ def fmt_mmss(seconds: Optional[float]) -> str:
     return f"{sign}{m}:{s:02d}"
 
 
-def check_inputs(scenario: Scenario, inputs: Sequence[HumanInput]) -> list[Problem]:
-    """Every problem with a batch of inputs, each naming the input and value."""
+def check_inputs(scenario: Scenario, inputs: Sequence[HumanInput],
+                 typed: Optional[Sequence[str]] = None) -> list[Problem]:
+    """Every problem with a batch of inputs.  Each Problem's path names the
+    field (``inputs[0].t_max``); its message starts with the input as typed
+    (``typed[k]``, else the input written as one would type it) and reads in
+    the review table's terms: times in m:ss, the window, the goals known."""
     out: list[Problem] = []
     goals = {g.id: g for g in scenario.goals}
     payload_goal = {g.id for g in scenario.goals if g.item in scenario.robot.payload}
-    forced: dict[str, set[str]] = {}
+    forced: dict[str, dict[str, str]] = {}
     for k, inp in enumerate(inputs):
         where = f"inputs[{k}]"
+        said = typed[k] if typed is not None else inp.typed()
+
+        def bad(fld: str, text: str) -> None:
+            out.append(Problem(f"{where}{fld}", f"{said}: {text}"))
+
         g = goals.get(inp.goal)
         if g is None:
-            out.append(Problem(f"{where}.goal", f"unknown goal {inp.goal!r}"))
+            bad(".goal", f"unknown goal {inp.goal!r}; the goals are " + ", ".join(goals))
             continue
         if inp.t_max is not None and inp.kind != "x1":
-            out.append(Problem(f"{where}.t_max", f"{inp.kind} takes no deadline"))
+            bad(".t_max", f"{inp.kind} takes no deadline (t_max {_num(inp.t_max)}): "
+                          "only x1 sets one")
         if inp.min_success is not None and inp.kind != "x4":
-            out.append(Problem(f"{where}.min_success", f"{inp.kind} takes no probability"))
+            bad(".min_success", f"{inp.kind} takes no probability (min_success "
+                                f"{_num(inp.min_success)}): only x4 sets one")
         if inp.kind == "x1":
             if inp.t_max is None:
-                out.append(Problem(f"{where}.t_max", f"x1 needs the new deadline for {inp.goal}"))
+                bad(".t_max", f"x1 needs the new deadline of {inp.goal} (t_max, seconds)")
             elif inp.t_max < g.t_min:
-                out.append(Problem(f"{where}.t_max",
-                                   f"{_num(inp.t_max)} is before t_min {_num(g.t_min)} of {inp.goal}"))
+                shown, opens = _two_times(inp.t_max, g.t_min)
+                bad(".t_max", f"{shown} is before the window opens at {opens}")
         elif inp.kind == "x4":
             if inp.min_success is None:
-                out.append(Problem(f"{where}.min_success", f"x4 needs the minimum success for {inp.goal}"))
+                bad(".min_success", f"x4 needs the minimum success of {inp.goal} (0 to 1)")
             elif not 0.0 <= inp.min_success <= 1.0:
-                out.append(Problem(f"{where}.min_success",
-                                   f"{_num(inp.min_success)} is outside 0 to 1"))
+                bad(".min_success", f"{_num(inp.min_success)} is not a probability (0 to 1)")
         else:
-            forced.setdefault(inp.goal, set()).add(inp.kind)
+            forced.setdefault(inp.goal, {})[inp.kind] = said
             if inp.kind == "x3" and inp.goal in payload_goal:
-                out.append(Problem(f"{where}.goal",
-                                   f"{inp.goal}'s item {g.item!r} is already on the robot: "
-                                   "the robot has to deliver it"))
+                bad(".goal", f"{inp.goal}'s item {g.item!r} is already on the robot: "
+                             "the robot has to deliver it, the person cannot take it over")
     for gid, kinds in forced.items():
-        if kinds == {"x2", "x3"}:
-            out.append(Problem("inputs", f"goal {gid!r} is forced both ways (x2 and x3)"))
+        if set(kinds) == {"x2", "x3"}:
+            out.append(Problem("inputs", f"{kinds['x2']}; {kinds['x3']}: {gid} is forced "
+                                         "both ways (x2: the robot must attempt it, "
+                                         "x3: the person takes it over)"))
     return out
 
 
 def _num(v: float) -> str:
     return str(int(v)) if float(v).is_integer() else f"{v:g}"
+
+
+def _two_times(a: float, b: float) -> tuple[str, str]:
+    """Two times in m:ss, with tenths of seconds when m:ss would print them
+    the same."""
+    sa, sb = fmt_mmss(a), fmt_mmss(b)
+    if sa == sb:
+        return f"{a:.1f} s", f"{b:.1f} s"
+    return sa, sb
 
 
 def apply_inputs(scenario: Scenario, inputs: Sequence[HumanInput]) -> Scenario:
@@ -166,46 +199,62 @@ def parse_time(text: str, current: float) -> float:
     (added to the current deadline)."""
     m = _TIME.match(text.strip())
     if not m:
-        raise ValueError(f"{text!r} is not a time (seconds, m:ss, +seconds or +m:ss)")
+        raise ValueError(f"{text} is not a time (seconds, m:ss, +seconds or +m:ss)")
     rel, a, b = m.groups()
     if b is not None and (int(b) >= 60 or "." in a):
-        raise ValueError(f"{text!r} is not a time: m:ss takes whole minutes and 0 to 59 seconds")
+        raise ValueError(f"{text} is not a time: m:ss takes whole minutes and 0 to 59 seconds")
     value = float(a) * 60 + int(b) if b is not None else float(a)
+    if not math.isfinite(value + current):
+        raise ValueError(f"{text} is too far off to be a time")
     return current + value if rel else value
 
 
 def parse_command(scenario: Scenario, line: str) -> list[HumanInput]:
     """``x1 g3 25:00``, ``x2 g3``, ``x3 g4 g6``, ``x4 g3 0.9``; several
-    separated by ``;`` make one revision."""
+    separated by ``;`` make one revision.  The inputs are checked against
+    ``scenario`` (check_inputs), each problem led by the part of the line it
+    is about."""
     out: list[HumanInput] = []
+    typed: list[str] = []
     goals = {g.id: g for g in scenario.goals}
     for part in [p.strip() for p in line.split(";") if p.strip()]:
         words = part.split()
+        said = " ".join(words)
         kind = words[0].lower()
         args = words[1:]
         if kind not in KINDS:
-            raise ScenarioError([Problem("input", f"unknown input {words[0]!r}: use x1, x2, x3 or x4")])
+            raise ScenarioError([Problem("input", f"{said}: unknown input {words[0]!r}; "
+                                                  "the inputs are x1, x2, x3 and x4")])
         if kind in ("x2", "x3"):
             if not args:
-                raise ScenarioError([Problem("input", f"{kind} needs at least one goal")])
+                raise ScenarioError([Problem("input", f"{said}: {kind} needs at least one "
+                                                      f"goal, e.g. {kind} g3")])
             out += [HumanInput(kind=kind, goal=g) for g in args]
-        else:
-            if len(args) != 2:
-                what = "a goal and a deadline" if kind == "x1" else "a goal and a probability"
-                raise ScenarioError([Problem("input", f"{kind} needs {what}, e.g. "
-                                             + ("x1 g3 25:00" if kind == "x1" else "x4 g3 0.9"))])
-            gid, value = args
-            try:
-                if kind == "x1":
-                    cur = goals[gid].t_max if gid in goals else 0.0
-                    out.append(HumanInput(kind="x1", goal=gid, t_max=parse_time(value, cur)))
-                else:
-                    out.append(HumanInput(kind="x4", goal=gid, min_success=float(value)))
-            except ValueError as e:
-                raise ScenarioError([Problem("input", str(e) if kind == "x1"
-                                             else f"{value!r} is not a probability")]) from None
+            typed += [f"{kind} {g}" for g in args]
+            continue
+        if len(args) != 2:
+            what = "a goal and a deadline" if kind == "x1" else "a goal and a probability"
+            raise ScenarioError([Problem("input", f"{said}: {kind} needs {what}, e.g. "
+                                         + ("x1 g3 25:00" if kind == "x1" else "x4 g3 0.9"))])
+        gid, value = args
+        try:
+            if kind == "x1":
+                cur = goals[gid].t_max if gid in goals else 0.0
+                out.append(HumanInput(kind="x1", goal=gid, t_max=parse_time(value, cur)))
+            else:
+                p = float(value)
+                if not math.isfinite(p):
+                    raise ValueError(value)
+                out.append(HumanInput(kind="x4", goal=gid, min_success=p))
+        except ValueError as e:
+            text = str(e) if kind == "x1" else f"{value} is not a probability (0 to 1)"
+            raise ScenarioError([Problem("input", f"{said}: {text}")]) from None
+        typed.append(said)
     if not out:
         raise ScenarioError([Problem("input", "no input given")])
+    problems = check_inputs(scenario, out, typed)
+    if problems:
+        raise ScenarioError(problems)
     return out
 
 
@@ -220,16 +269,20 @@ class Revision:
     inputs: tuple[HumanInput, ...] = ()
     parent: Optional[int] = None  # the revision the inputs were applied to
     undo_of: Optional[int] = None  # set when this revision undoes that one
+    goto_of: Optional[int] = None  # set when this revision goes back to that one's constraints
 
     def describe(self) -> str:
         if self.number == 0:
             return "revision 0: as given"
         if self.undo_of is not None:
             return f"revision {self.number}: undo revision {self.undo_of}"
+        if self.goto_of is not None:
+            return f"revision {self.number}: back to revision {self.goto_of}"
         return f"revision {self.number}: " + ", ".join(i.describe() for i in self.inputs)
 
     def to_dict(self) -> dict[str, Any]:
         return {"number": self.number, "parent": self.parent, "undo_of": self.undo_of,
+                "goto_of": self.goto_of,
                 "inputs": [i.model_dump(exclude_none=True) for i in self.inputs],
                 "description": self.describe(),
                 "constraints": self.scenario.constraints.model_dump(mode="json"),
@@ -238,11 +291,16 @@ class Revision:
 
 @dataclass
 class History:
-    """Append-only list of revisions; ``current`` is the newest."""
+    """Append-only list of revisions; ``current`` is the newest.
+
+    Each change (a batch of inputs, or a goto) pushes a state that ``undo``
+    pops: undo returns to the constraints from before the last change still
+    in effect, so undo right after ``goto N`` returns to where the goto
+    started, and undoing again walks further back from there."""
 
     revisions: list[Revision] = field(default_factory=list)
     # the states undo walks back through: (revision holding the state, the
-    # revision whose inputs made it)
+    # revision whose inputs or goto made it)
     _stack: list[tuple[int, int]] = field(default_factory=list)
     approved: Optional[dict[str, Any]] = None
 
@@ -277,8 +335,28 @@ class History:
         self._stack[-1] = (rev.number, origin)
         return rev
 
-    def approve(self, plan: dict[str, Any], *, choice: int = 1) -> dict[str, Any]:
-        self.approved = {"revision": self.current.number, "choice": choice, "plan": plan}
+    def goto(self, number: int) -> Revision:
+        """A new revision with the constraints of revision ``number``."""
+        last = self.current.number
+        if not 0 <= number <= last:
+            raise ScenarioError([Problem("goto", f"goto {number}: there is no revision {number}; "
+                                                 f"the revisions are 0 to {last}")])
+        if number == last:
+            raise ScenarioError([Problem("goto", f"goto {number}: revision {number} is the "
+                                                 "current revision")])
+        rev = Revision(last + 1, self.revisions[number].scenario, (), parent=last,
+                       goto_of=number)
+        self.revisions.append(rev)
+        self._stack.append((rev.number, rev.number))
+        return rev
+
+    def approve(self, plan: dict[str, Any], *, choice: int = 1,
+                revision: Optional[int] = None) -> dict[str, Any]:
+        """Record Plan ``choice`` of ``revision`` (default: the current one)."""
+        number = self.current.number if revision is None else revision
+        if not 0 <= number <= self.current.number:
+            raise ScenarioError([Problem("approve", f"there is no revision {number}")])
+        self.approved = {"revision": number, "choice": choice, "plan": plan}
         return self.approved
 
     def to_dict(self) -> dict[str, Any]:

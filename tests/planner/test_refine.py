@@ -64,16 +64,63 @@ def test_x4_sets_the_minimum_success(s):
 
 
 @pytest.mark.parametrize("inputs, path, words", [
-    ([require("g9")], "inputs[0].goal", "unknown goal 'g9'"),
-    ([relax_deadline("g3", 10)], "inputs[0].t_max", "10 is before t_min"),
-    ([set_min_success("g3", 1.5)], "inputs[0].min_success", "1.5 is outside 0 to 1"),
-    ([set_min_success("g3", -0.1)], "inputs[0].min_success", "outside 0 to 1"),
-    ([require("g3"), allow_skip("g3")], "inputs", "forced both ways"),
+    ([require("g9")], "inputs[0].goal",
+     "x2 g9: unknown goal 'g9'; the goals are g1, g2, g3, g4, g5, g6"),
+    # g3's window opens at 11:09 (669 s) in the preset
+    ([relax_deadline("g3", 60)], "inputs[0].t_max",
+     "x1 g3 1:00: 1:00 is before the window opens at 11:09"),
+    ([set_min_success("g3", 1.5)], "inputs[0].min_success",
+     "x4 g3 1.5: 1.5 is not a probability (0 to 1)"),
+    ([set_min_success("g3", -0.1)], "inputs[0].min_success", "x4 g3 -0.1: -0.1 is not a probability"),
+    ([require("g3"), allow_skip("g3")], "inputs", "x2 g3; x3 g3: g3 is forced both ways"),
+    ([HumanInput(kind="x1", goal="g2")], "inputs[0].t_max", "x1 g2: x1 needs the new deadline"),
+    ([HumanInput(kind="x4", goal="g2")], "inputs[0].min_success",
+     "x4 g2: x4 needs the minimum success"),
 ])
 def test_bad_inputs_are_rejected_with_the_field_and_value(s, inputs, path, words):
+    assert s.goal("g3").t_min == 669  # the window the x1 message names
     with pytest.raises(ScenarioError) as e:
         apply_inputs(s, inputs)
-    assert any(p.path == path and words in p.message for p in e.value.problems), e.value.problems
+    assert any(p.path == path and p.message.startswith(words) for p in e.value.problems), \
+        e.value.problems
+
+
+@pytest.mark.parametrize("line, message", [
+    # the input as typed leads, the times in m:ss as the table shows them
+    ("x1 g4 1:00", "x1 g4 1:00: 1:00 is before the window opens at 10:50"),
+    ("x1 g4 60", "x1 g4 60: 1:00 is before the window opens at 10:50"),
+    ("x4  g3   1.5", "x4 g3 1.5: 1.5 is not a probability (0 to 1)"),
+    ("x4 g3 high", "x4 g3 high: high is not a probability (0 to 1)"),
+    ("x4 g3 nan", "x4 g3 nan: nan is not a probability (0 to 1)"),
+    ("x1 g3 soon", "x1 g3 soon: soon is not a time"),
+    ("x1 g3 " + "9" * 400, "is too far off to be a time"),
+    ("x3 g2 g9", "x3 g9: unknown goal 'g9'; the goals are g1, g2, g3, g4, g5, g6"),
+    ("x2 g1; x1 g1 25:00; x3 g1", "x2 g1; x3 g1: g1 is forced both ways"),
+    ("x7 g1", "x7 g1: unknown input 'x7'; the inputs are x1, x2, x3 and x4"),
+    ("x3", "x3: x3 needs at least one goal"),
+])
+def test_typed_inputs_are_answered_in_the_tables_language(s, line, message):
+    assert s.goal("g4").t_min == 650  # 10:50
+    with pytest.raises(ScenarioError) as e:
+        parse_command(s, line)
+    assert any(p.message.startswith(message) or message in p.message
+               for p in e.value.problems), e.value.problems
+
+
+def test_equal_looking_times_are_told_apart(s):
+    t_min = s.goal("g3").t_min
+    with pytest.raises(ScenarioError) as e:
+        apply_input(s, relax_deadline("g3", t_min - 0.2))
+    # 668.8 and 669 both print 11:09: the message shows tenths instead
+    assert e.value.problems[0].message.endswith(
+        f"{t_min - 0.2:.1f} s is before the window opens at {t_min:.1f} s")
+
+
+def test_inputs_say_what_they_do():
+    from planner.refine import KINDS
+
+    assert "person takes it over" in KINDS["x3"] and "skips" in KINDS["x3"]
+    assert "when the robot attempts the goal" in KINDS["x4"] and "x2 GOAL" in KINDS["x4"]
 
 
 def test_the_person_cannot_take_over_an_item_already_on_the_robot(s):
@@ -133,3 +180,60 @@ def test_an_input_carries_only_its_own_value(s):
         apply_input(s, HumanInput(kind="x2", goal="g1", t_max=100))
     with pytest.raises(ScenarioError, match="no input given"):
         History.start(s).add([])
+
+
+def test_goto_is_a_new_revision_with_the_constraints_of_that_one(s):
+    h = History.start(s)
+    r1 = h.add([require("g1")])
+    r2 = h.add([allow_skip("g6")])
+    g = h.goto(1)
+    assert (g.number, g.parent, g.goto_of, g.undo_of) == (3, 2, 1, None)
+    assert g.scenario == r1.scenario and g.scenario != r2.scenario
+    assert g.describe() == "revision 3: back to revision 1"
+    assert h.to_dict()["revisions"][3]["goto_of"] == 1
+    assert h.to_dict()["revisions"][2]["goto_of"] is None
+    # goto 0 is the scenario as given; nothing before was overwritten
+    assert h.goto(0).scenario == s
+    assert h.revisions[1] is r1 and h.revisions[2] is r2
+    for bad, words in ((9, "there is no revision 9; the revisions are 0 to 4"),
+                       (-1, "there is no revision -1"),
+                       (4, "revision 4 is the current revision")):
+        with pytest.raises(ScenarioError, match=words):
+            h.goto(bad)
+    assert len(h.revisions) == 5
+
+
+def test_undo_after_goto_returns_to_where_the_goto_started(s):
+    h = History.start(s)
+    r1 = h.add([require("g1")])
+    r2 = h.add([allow_skip("g6")])
+    h.goto(0)  # revision 3: the scenario as given
+    u = h.undo()  # undoes the goto: back to revision 2's constraints
+    assert u.undo_of == 3 and u.scenario == r2.scenario
+    u = h.undo()  # then further back: revision 1's
+    assert u.undo_of == 2 and u.scenario == r1.scenario
+    u = h.undo()
+    assert u.undo_of == 1 and u.scenario == s
+    assert not h.can_undo()
+
+
+def test_an_input_after_goto_builds_on_that_revision(s):
+    h = History.start(s)
+    h.add([require("g1")])
+    h.add([allow_skip("g6")])
+    h.goto(1)
+    r = h.add([allow_skip("g5")])
+    assert r.parent == 3
+    assert r.scenario.constraints.must_attempt == ("g1",)
+    assert r.scenario.constraints.must_skip == ("g5",)  # g6's skip was not carried over
+    assert h.undo().scenario == h.revisions[1].scenario
+
+
+def test_approve_any_revision(s):
+    h = History.start(s)
+    h.add([require("g1")])
+    assert h.approve({"cost": 1.0}, choice=2, revision=0) == {
+        "revision": 0, "choice": 2, "plan": {"cost": 1.0}}
+    assert h.approve({"cost": 2.0})["revision"] == 1
+    with pytest.raises(ScenarioError, match="no revision 5"):
+        h.approve({}, revision=5)
