@@ -7,18 +7,26 @@ free, diagonal length cell * sqrt(2).
 
 from __future__ import annotations
 
+import ast
 import heapq
 import math
+from pathlib import Path
 
 import numpy as np
 import pytest
 
+from planner import floor as floor_module
 from planner.floor import Grid, shortest_paths
-from planner.scenario import Rect, parse_scenario
+from planner.scenario import Floor, Rect, parse_scenario
 from planner.samples import build_world
 
 SQRT2 = math.sqrt(2.0)
 STEPS = [(di, dj) for di in (-1, 0, 1) for dj in (-1, 0, 1) if di or dj]
+
+
+def paths_of(scenario):
+    """Shortest paths between all of the scenario's locations."""
+    return shortest_paths(scenario.floor, scenario.locations)
 
 
 def ref_dijkstra(free: np.ndarray, cell: float, src: tuple[int, int]) -> dict:
@@ -81,7 +89,7 @@ SEEDS = list(range(8))
 @pytest.mark.parametrize("seed", SEEDS)
 def test_lengths_equal_a_plain_dijkstra(seed):
     doc, free, picked = random_case(seed)
-    paths = shortest_paths(parse_scenario(doc))
+    paths = paths_of(parse_scenario(doc))
     cell = doc["floor"]["cell_m"]
     for a, ca in enumerate(picked):
         ref = ref_dijkstra(free, cell, ca)
@@ -92,7 +100,7 @@ def test_lengths_equal_a_plain_dijkstra(seed):
 @pytest.mark.parametrize("seed", SEEDS)
 def test_paths_are_connected_free_and_add_up(seed):
     doc, free, picked = random_case(seed)
-    paths = shortest_paths(parse_scenario(doc))
+    paths = paths_of(parse_scenario(doc))
     cell = doc["floor"]["cell_m"]
     for a, ca in enumerate(picked):
         for b, cb in enumerate(picked):
@@ -118,7 +126,7 @@ def test_paths_are_connected_free_and_add_up(seed):
 @pytest.mark.parametrize("seed", SEEDS)
 def test_dist_is_symmetric_with_zero_diagonal(seed):
     doc, _, _ = random_case(seed)
-    d = shortest_paths(parse_scenario(doc)).dist
+    d = paths_of(parse_scenario(doc)).dist
     np.testing.assert_allclose(d, d.T, rtol=1e-12, atol=0)
     assert np.all(np.diag(d) == 0)
 
@@ -134,7 +142,7 @@ def test_path_around_a_wall_is_longer_than_the_straight_line():
         "items": [{"id": "i1", "location": "W"}],
         "goals": [{"id": "g1", "item": "i1", "destination": "E", "t_min": 0, "t_max": 10}],
     }
-    paths = shortest_paths(parse_scenario(doc))
+    paths = paths_of(parse_scenario(doc))
     # (0,0) -diag-> (1,1) -> (1,4) -> (2,4) -> (3,4) -> (3,1) -diag-> (4,0)
     assert paths.dist[0, 1] == pytest.approx(80 + 20 * SQRT2)
     assert paths.dist[0, 1] > 40
@@ -151,7 +159,7 @@ def test_open_floor_distance_is_octile():
         "goals": [{"id": "g1", "item": "i1", "destination": "Q", "t_min": 0, "t_max": 10}],
     }
     # cells (0, 0) -> (4, 2): two diagonal steps and two straight ones
-    assert shortest_paths(parse_scenario(doc)).dist[0, 1] == pytest.approx(20 * SQRT2 + 20)
+    assert paths_of(parse_scenario(doc)).dist[0, 1] == pytest.approx(20 * SQRT2 + 20)
 
 
 @pytest.mark.parametrize("x, expected", [(9.999, 0.0), (10.0, 10.0), (19.99, 10.0),
@@ -159,7 +167,7 @@ def test_open_floor_distance_is_octile():
 def test_a_location_lies_in_the_half_open_cell_containing_it(corridor_doc, x, expected):
     doc = corridor_doc()
     doc["locations"][1]["x"] = x  # A moves along the corridor; S is in cell 0
-    assert shortest_paths(parse_scenario(doc)).dist[0, 1] == pytest.approx(expected)
+    assert paths_of(parse_scenario(doc)).dist[0, 1] == pytest.approx(expected)
 
 
 def _covered(grid: Grid, rect: dict) -> set[tuple[float, float]]:
@@ -182,7 +190,7 @@ def test_obstacle_blocks_by_cell_centre(make_doc, parse, problems_of):
     doc = make_doc(floor={"width_m": 30, "height_m": 30, "cell_m": 10,
                           "obstacles": [{"x0": 16, "y0": 0, "x1": 24, "y1": 30}]})
     s = parse(doc)
-    assert shortest_paths(s).dist[0, 1] == pytest.approx(20)
+    assert paths_of(s).dist[0, 1] == pytest.approx(20)
     # ... one whose edge touches the centres of the middle column is a wall
     doc["floor"]["obstacles"] = [{"x0": 15, "y0": 0, "x1": 15, "y1": 30}]
     assert [p.path for p in problems_of(doc)] == ["locations[1]", "locations[2]"]
@@ -202,8 +210,65 @@ def test_zone_covers_cells_by_centre(corridor_doc, parse):
 def test_paths_are_deterministic(make_doc, parse):
     doc = make_doc()  # open 3 x 3 floor: many equal-length paths S -> B
     doc["locations"].append({"id": "C", "x": 5, "y": 25})
-    p1 = shortest_paths(parse(doc))
-    p2 = shortest_paths(parse(doc))
+    p1 = paths_of(parse(doc))
+    p2 = paths_of(parse(doc))
     for a in range(4):
         for b in range(4):
             assert p1.path_xy(a, b) == p2.path_xy(a, b)
+
+
+# ---------------------------------------------------------------------------
+# the cell lookup tolerates floating-point rounding only
+
+
+@pytest.mark.parametrize("cell, x, i", [
+    (5.0, 4.999999996, 0),  # 4 nm short of the boundary: still cell 0
+    (5.0, 5.0, 1),  # exactly on a boundary: the upper cell (half-open cells)
+    (5.0, 0.0, 0),
+    (0.1, 0.3, 3),  # 0.3 / 0.1 is 2.9999999999999996: rounding, so cell 3
+    (0.1, 0.7, 7),  # 6.999999999999999
+    (0.1, 0.29999999, 2),  # 1e-8 m short: a real distance, cell 2
+])
+def test_cell_lookup_tolerates_rounding_only(cell, x, i):
+    n = 20
+    grid = Grid(Floor(width_m=n * cell, height_m=n * cell, cell_m=cell))
+    assert grid.ij(grid.cell_of(x, x)) == (i, i)
+
+
+def test_a_location_just_short_of_a_blocked_cell_is_accepted(parse, problems_of):
+    # 5 m cells, cell 1 blocked; x = 4.999999996 lies in cell 0
+    doc = {
+        "floor": {"width_m": 15, "height_m": 5, "cell_m": 5,
+                  "obstacles": [{"x0": 6, "y0": 0, "x1": 9, "y1": 5}]},
+        "locations": [{"id": "P", "x": 4.999999996, "y": 2}, {"id": "Q", "x": 1, "y": 1}],
+        "robot": {"start": "Q"},
+        "items": [{"id": "i1", "location": "P"}],
+        "goals": [{"id": "g1", "item": "i1", "destination": "Q", "t_min": 0, "t_max": 10}],
+    }
+    s = parse(doc)
+    assert paths_of(s).dist[0, 1] == 0  # same cell
+    doc["locations"][0]["x"] = 5.0  # on the boundary: the blocked cell 1
+    assert [p.path for p in problems_of(doc)] == ["locations[0]"]
+
+
+def test_floor_imports_nothing_from_the_planner():
+    # the scenario's checks use the grid, so the grid must not need the scenario
+    tree = ast.parse(Path(floor_module.__file__).read_text())
+    planner_imports = [n for n in ast.walk(tree) if isinstance(n, ast.ImportFrom)
+                       and (n.level > 0 or (n.module or "").startswith("planner"))]
+    planner_imports += [n for n in ast.walk(tree) if isinstance(n, ast.Import)
+                        and any(a.name.startswith("planner") for a in n.names)]
+    assert not planner_imports
+
+
+def test_cells_of_a_path_match_its_steps():
+    doc, _, picked = random_case(3)
+    paths = paths_of(parse_scenario(doc))
+    m = len(picked)
+    a, b = np.divmod(np.arange(m * m), m)
+    k, c0, c1 = paths.steps(a, b)
+    for p in range(m * m):
+        seq = paths.cells(int(a[p]), int(b[p]))
+        mine = k == p
+        # steps come last step first
+        assert list(c0[mine][::-1]) == list(seq[:-1]) and list(c1[mine][::-1]) == list(seq[1:])

@@ -18,7 +18,9 @@ import sys
 import numpy as np
 import pytest
 
-from planner.samples import build_world
+from planner import samples
+from planner.floor import shortest_paths
+from planner.samples import build_world, cell_inverse_speeds, leg_times
 from planner.scenario import parse_scenario
 
 S, A, B = 0, 1, 2
@@ -57,6 +59,7 @@ def test_legs_without_zones_take_dist_over_v_max(make_doc):
                           "obstacles": [{"x0": 10, "y0": 10, "x1": 20, "y1": 30}]},
                    robot={"start": "S", "v_max": 1.3})
     doc["locations"].append({"id": "C", "x": 5, "y": 25})
+    doc["items"].append({"id": "iC", "location": "C"})  # so that the bank has C
     w = build_world(parse_scenario(doc))
     assert w.T.shape == (4, 4, 16)
     expected = w.dist / 1.3
@@ -194,6 +197,7 @@ def _bank_doc(make_doc, seed: int) -> dict:
          "p_congested": 0.8},
     ], simulation={"samples": 500, "seed": seed})
     doc["locations"].append({"id": "C", "x": 5, "y": 25})
+    doc["items"].append({"id": "iC", "location": "C"})
     return doc
 
 
@@ -244,7 +248,8 @@ def _detour_doc() -> dict:
                       {"id": "SE", "x": 45, "y": 5}, {"id": "NW", "x": 5, "y": 45},
                       {"id": "S", "x": 25, "y": 5}],
         "robot": {"start": "SW"},
-        "items": [{"id": "i1", "location": "SW"}],
+        "items": [{"id": "i1", "location": "SW"}, {"id": "i2", "location": "SE"},
+                  {"id": "i3", "location": "NW"}, {"id": "i4", "location": "S"}],
         "goals": [{"id": "g1", "item": "i1", "destination": "NE", "t_min": 0, "t_max": 9}],
         "simulation": {"samples": 200, "seed": 4},
     }
@@ -294,3 +299,102 @@ def test_an_uncongested_overlapping_zone_does_not_slow_down(corridor_doc):
     T = build_world(parse_scenario(corridor_doc(zones=zones))).T[S, B]
     expected = 5 + step(2, 1.0) + step(1.0, 2) + 5
     np.testing.assert_allclose(T, expected, rtol=1e-12)
+
+
+# ---------------------------------------------------------------------------
+# (g) the bank against a plain reference, and which locations it covers
+
+
+def _reference_bank(doc: dict, paths, n: int, seed: int) -> np.ndarray:
+    """T[a, b, s] per pair and sample from the model's words: zone cells by
+    centre (i-major), the draws in document order, the lowest speed where
+    zones overlap, and per step len * (1/v(c) + 1/v(c')) / 2."""
+    f = doc["floor"]
+    cell = f["cell_m"]
+    nx, ny = round(f["width_m"] / cell), round(f["height_m"] / cell)
+    v_max = doc["robot"].get("v_max", 1.0)
+    v_min = doc["simulation"].get("v_min", 0.05)
+    rng = np.random.default_rng(seed)
+    speed: dict[tuple[int, int], np.ndarray] = {}
+    for z in doc.get("zones", []):
+        covered = [(i, j) for i in range(nx) for j in range(ny)
+                   if z["x0"] <= (i + 0.5) * cell <= z["x1"]
+                   and z["y0"] <= (j + 0.5) * cell <= z["y1"]]
+        congested = rng.random(n) < z.get("p_congested", 1.0)
+        d = rng.normal(v_max - z["v_avg"], z["v_maxdelay"] / 2, size=(n, len(covered)))
+        for k, ij in enumerate(covered):
+            v = np.where(congested, np.clip(v_max - d[:, k], v_min, v_max), v_max)
+            speed[ij] = np.minimum(speed.get(ij, np.full(n, v_max)), v)
+    m = len(paths.location_ids)
+    T = np.zeros((m, m, n))
+    for a, b in itertools.product(range(m), repeat=2):
+        ij = [divmod(int(c), ny) for c in paths.cells(a, b)]
+        for s in range(n):
+            total = 0.0
+            for (i, j), (ti, tj) in zip(ij, ij[1:]):
+                length = cell * math.sqrt(2) if i != ti and j != tj else cell
+                v0 = speed[(i, j)][s] if (i, j) in speed else v_max
+                v1 = speed[(ti, tj)][s] if (ti, tj) in speed else v_max
+                total += length * (1 / v0 + 1 / v1) / 2
+            T[a, b, s] = total
+    return T
+
+
+def _zoned_doc(seed: int) -> dict:
+    """A 60 x 40 m floor of 4 m cells with a wall, three overlapping zones and
+    seven locations, all of them in the bank."""
+    rng = np.random.default_rng(seed)
+    xy = [(2, 2), (58, 38), (30, 2), (2, 38), (58, 2), (45, 20), (14, 22)]
+    locations = [{"id": f"L{k}", "x": float(x), "y": float(y)} for k, (x, y) in enumerate(xy)]
+    zones = [{"id": f"z{k}", "x0": float(x0), "y0": float(y0), "x1": float(x0 + w),
+              "y1": float(y0 + h), "v_avg": float(rng.uniform(0.2, 1.2)),
+              "v_maxdelay": float(rng.uniform(0, 1.5)), "p_congested": float(rng.uniform(0.3, 1))}
+             for k, (x0, y0, w, h) in enumerate([(8, 0, 30, 24), (20, 12, 36, 28), (0, 20, 24, 20)])]
+    return {
+        "floor": {"width_m": 60, "height_m": 40, "cell_m": 4,
+                  "obstacles": [{"x0": 24, "y0": 6, "x1": 28, "y1": 30}]},
+        "zones": zones,
+        "locations": locations,
+        "robot": {"start": "L0", "v_max": 1.5},
+        "items": [{"id": f"i{k}", "location": f"L{k}"} for k in range(1, 7)],
+        "goals": [{"id": "g1", "item": "i1", "destination": "L2", "t_min": 0, "t_max": 900}],
+        "simulation": {"samples": 40, "seed": 100 + seed, "v_min": 0.1},
+    }
+
+
+@pytest.mark.parametrize("seed", [0, 1])
+def test_bank_equals_a_plain_per_pair_per_sample_sum(seed):
+    doc = _zoned_doc(seed)
+    w = build_world(parse_scenario(doc))
+    assert w.location_ids == tuple(f"L{k}" for k in range(7))
+    ref = _reference_bank(doc, w.paths, 40, 100 + seed)
+    assert np.ptp(ref) > 10 and np.any(ref != w.dist[:, :, None] / 1.5)  # zones matter
+    np.testing.assert_allclose(w.T, ref, rtol=1e-9, atol=0)
+
+
+def test_bank_covers_only_the_locations_a_plan_can_visit(make_doc):
+    # D and E are listed but neither the start, an item's location nor a
+    # destination; C holds an item; the bank keeps the scenario's order
+    doc = make_doc(zones=[{"id": "z", "x0": 0, "y0": 10, "x1": 30, "y1": 20, "v_avg": 0.3,
+                           "v_maxdelay": 0.5, "p_congested": 0.7}],
+                   simulation={"samples": 64, "seed": 2})
+    doc["locations"] = [{"id": "D", "x": 15, "y": 15}] + doc["locations"] + [
+        {"id": "C", "x": 5, "y": 25}, {"id": "E", "x": 15, "y": 25}]
+    doc["items"].append({"id": "iC", "location": "C"})
+    s = parse_scenario(doc)
+    w = build_world(s)
+    assert w.location_ids == ("S", "A", "B", "C")
+    # each pair's leg times are those of the bank over all the locations
+    every = shortest_paths(s.floor, s.locations)
+    zcells, inv, _ = cell_inverse_speeds(s, every.grid, 64, 2)
+    T_all = leg_times(every, zcells, inv, s.robot.v_max)
+    keep = [every.location_ids.index(k) for k in w.location_ids]
+    assert np.array_equal(w.T, T_all[np.ix_(keep, keep)])
+    assert np.array_equal(w.dist, every.dist[np.ix_(keep, keep)])
+
+
+def test_bank_does_not_depend_on_how_its_pairs_are_blocked(monkeypatch):
+    doc = _zoned_doc(0)
+    whole = build_world(parse_scenario(doc)).T
+    monkeypatch.setattr(samples, "_BLOCK_VALUES", 1)  # one location row at a time
+    assert np.array_equal(build_world(parse_scenario(doc)).T, whole)
