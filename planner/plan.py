@@ -23,6 +23,20 @@ Action = tuple[str, str]
 
 EPS = 1e-9
 SUCCESS_TOL = 0.005  # success changes smaller than half a percent are not shown
+Z95 = 1.959963984540054  # the standard normal's 97.5th percentile
+
+
+def wilson_interval(successes: int, n: int, z: float = Z95) -> tuple[float, float]:
+    """The 95 % Wilson score interval of a share estimated from ``successes``
+    out of ``n`` samples (unlike the normal approximation it stays inside
+    [0, 1] and is not empty at 0 or n)."""
+    if n <= 0:
+        return (0.0, 1.0)
+    p = successes / n
+    z2 = z * z
+    centre = (p + z2 / (2 * n)) / (1 + z2 / n)
+    half = z * math.sqrt(p * (1 - p) / n + z2 / (4 * n * n)) / (1 + z2 / n)
+    return (max(0.0, centre - half), min(1.0, centre + half))
 
 
 class PlanError(ScenarioError):
@@ -144,6 +158,10 @@ class Evaluation:
     violations: list[str]
     arrival: dict[str, np.ndarray] = field(repr=False, default_factory=dict)
     robot_distance: dict[str, float] = field(default_factory=dict)
+    n_samples: int = 0
+    # 95 % Wilson interval of each goal's success over the samples ((0, 0) when skipped)
+    success_interval: dict[str, tuple[float, float]] = field(default_factory=dict)
+    median_late: list[str] = field(default_factory=list)  # median arrival after t_max
 
     def key(self) -> tuple[tuple[str, ...], tuple[str, ...]]:
         return tuple(self.attempted), tuple(sorted(self.skipped))
@@ -157,6 +175,9 @@ class Evaluation:
             "human_cost": self.human_cost,
             "robot_cost": self.robot_cost,
             "success": dict(self.success),
+            "samples": self.n_samples,
+            "success_interval": {g: list(ci) for g, ci in self.success_interval.items()},
+            "median_late": list(self.median_late),
         }
         if with_feasibility:
             d["feasible"] = self.feasible
@@ -301,6 +322,7 @@ def evaluate(inst: Instance, actions: Sequence[Action]) -> Evaluation:
     N = inst.n_samples
     dist = inst.world.dist
     success = np.zeros(G)
+    hits = np.zeros(G, dtype=np.int64)
     placed = np.zeros(G, dtype=bool)
     placed_order: list[int] = []
     arrival: dict[str, np.ndarray] = {}
@@ -313,7 +335,8 @@ def evaluate(inst: Instance, actions: Sequence[Action]) -> Evaluation:
             placed[g] = True
             placed_order.append(g)
             arrival[ids[g]] = tr.t_end[k]
-            success[g] = np.count_nonzero(tr.t_end[k] <= inst.t_max[g]) / N
+            hits[g] = np.count_nonzero(tr.t_end[k] <= inst.t_max[g])
+            success[g] = hits[g] / N
     for g in placed_order:
         if success[g] < inst.min_success[g] - EPS:
             violations.append(
@@ -332,6 +355,11 @@ def evaluate(inst: Instance, actions: Sequence[Action]) -> Evaluation:
         violations=violations,
         arrival=arrival,
         robot_distance={ids[g]: float(leg[g]) for g in placed_order},
+        n_samples=N,
+        success_interval={ids[g]: wilson_interval(int(hits[g]), N) if placed[g] else (0.0, 0.0)
+                          for g in range(G)},
+        median_late=[ids[g] for g in placed_order
+                     if float(np.median(arrival[ids[g]])) > inst.t_max[g]],
     )
 
 
@@ -348,35 +376,47 @@ def _pct(x: np.ndarray) -> list[float]:
 def task_plan(inst: Instance, actions: Sequence[Action]) -> list[dict[str, Any]]:
     """Expand a plan into move / wait / pick / place steps.
 
-    Each step has ``kind``, ``goal``, ``location``, the 10th/50th/90th
-    percentile of its end time over the samples (``t_p10``, ``t_p50``,
-    ``t_p90``) and ``load`` after it; a move also has ``from``, ``to``,
-    ``distance_m`` and its ``path`` (cell centres in metres); a wait has the
-    share of samples in which the robot waits at all."""
+    Each step has ``kind``, ``goal``, ``item`` and ``item_name``,
+    ``location`` and ``location_name``, the 10th/50th/90th percentile of its
+    start time (``s_p10``, ``s_p50``, ``s_p90``) and of its end time over the
+    samples (``t_p10``, ``t_p50``, ``t_p90``) and ``load`` after it; a move
+    also has ``from``, ``to`` (and their names), ``distance_m`` and its
+    ``path`` (cell centres in metres); a wait has the share of samples in
+    which the robot waits at all; a place its success and window."""
     coded = _check_actions(inst, actions)
     tr = simulate(inst, coded)
+    s = inst.scenario
     ids = inst.goal_ids
     locs = inst.world.location_ids
+    loc_name = {loc.id: loc.name for loc in s.locations}
+    item_of = {g.id: g.item for g in s.goals}
+    item_name = {it.id: it.name for it in s.items}
     steps: list[dict[str, Any]] = []
     load = int(inst.in_payload.sum())
+    t_prev = np.full(inst.n_samples, inst.start_time)
 
-    def step(kind: str, g: int, loc: int, t: np.ndarray, **extra: Any) -> None:
-        p10, p50, p90 = _pct(t)
-        steps.append({"kind": kind, "goal": ids[g], "location": locs[loc],
+    def step(kind: str, g: int, loc: int, start: np.ndarray, end: np.ndarray, **extra: Any) -> None:
+        s10, s50, s90 = _pct(start)
+        p10, p50, p90 = _pct(end)
+        item = item_of[ids[g]]
+        steps.append({"kind": kind, "goal": ids[g], "item": item, "item_name": item_name[item],
+                      "location": locs[loc], "location_name": loc_name[locs[loc]],
+                      "s_p10": s10, "s_p50": s50, "s_p90": s90,
                       "t_p10": p10, "t_p50": p50, "t_p90": p90, "load": load, **extra})
 
     for k, (kind, g) in enumerate(coded):
         a, b = tr.loc_before[k], tr.loc_after[k]
         if a != b:
-            step("move", g, b, tr.t_move_end[k], **{
+            step("move", g, b, t_prev, tr.t_move_end[k], **{
                 "from": locs[a], "to": locs[b],
+                "from_name": loc_name[locs[a]], "to_name": loc_name[locs[b]],
                 "distance_m": float(inst.world.dist[a, b]),
                 "path": [list(p) for p in inst.world.paths.path_xy(a, b)],
             })
         waited = tr.t_ready[k] - tr.t_move_end[k]
         share = float(np.count_nonzero(waited > EPS)) / inst.n_samples
         if share > 0:
-            step("wait", g, b, tr.t_ready[k], share_waiting=share,
+            step("wait", g, b, tr.t_move_end[k], tr.t_ready[k], share_waiting=share,
                  wait_s_p50=float(np.percentile(waited, 50)))
         load = tr.load_after[k]
         extra: dict[str, Any] = {}
@@ -384,9 +424,91 @@ def task_plan(inst: Instance, actions: Sequence[Action]) -> list[dict[str, Any]]
             extra["success"] = float(np.count_nonzero(tr.t_end[k] <= inst.t_max[g]) / inst.n_samples)
             extra["t_min"] = float(inst.t_min[g])
             extra["t_max"] = float(inst.t_max[g])
-        step(PICK if kind == 0 else PLACE, g, b, tr.t_end[k], **extra)
+        step(PICK if kind == 0 else PLACE, g, b, tr.t_ready[k], tr.t_end[k], **extra)
+        t_prev = tr.t_end[k]
     return steps
 
 
 def is_close(a: float, b: float) -> bool:
     return math.isclose(a, b, rel_tol=1e-9, abs_tol=1e-9)
+
+
+# ---------------------------------------------------------------------------
+# Plan comparison (the review's alternatives, the sensitivity table, the
+# refinement loop's "what changed")
+
+
+def _shown(x: float, digits: int = 2) -> str:
+    return f"{x:.{digits}f}"
+
+
+@dataclass
+class PlanDiff:
+    """What changes from plan ``a`` to plan ``b``."""
+
+    cost_change: float
+    human_cost_change: float
+    robot_cost_change: float
+    order_moves: list[dict[str, Any]] = field(default_factory=list)  # goal, from, to (1-based)
+    robot_takes: list[str] = field(default_factory=list)  # skipped in a, attempted in b
+    person_takes: list[str] = field(default_factory=list)  # attempted in a, skipped in b
+    success_changes: list[dict[str, Any]] = field(default_factory=list)  # goal, before, after
+
+    @property
+    def same(self) -> bool:
+        return not (self.order_moves or self.robot_takes or self.person_takes
+                    or self.success_changes) and abs(self.cost_change) < 1e-9
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"cost_change": self.cost_change, "human_cost_change": self.human_cost_change,
+                "robot_cost_change": self.robot_cost_change, "order_moves": self.order_moves,
+                "robot_takes": self.robot_takes, "person_takes": self.person_takes,
+                "success_changes": self.success_changes, "same": self.same}
+
+    def lines(self) -> list[str]:
+        """The difference in words, one change a line; a change whose two
+        numbers print the same is left out."""
+        out = []
+        for g in self.robot_takes:
+            out.append(f"robot now does {g}")
+        for g in self.person_takes:
+            out.append(f"{g} goes to the person")
+        for m in self.order_moves:
+            out.append(f"{m['goal']} moves from position {m['from']} to {m['to']}")
+        for c in self.success_changes:
+            before, after = _shown(c["before"]), _shown(c["after"])
+            if before != after:
+                out.append(f"success of {c['goal']}: {before} -> {after}")
+        if f"{abs(self.cost_change):.1f}" == "0.0":
+            out.append("cost unchanged")
+        else:
+            parts = [f"{name} {v:+.1f}" for name, v in (("human", self.human_cost_change),
+                                                       ("robot", self.robot_cost_change))
+                     if f"{abs(v):.1f}" != "0.0"]
+            out.append(f"cost {self.cost_change:+.1f}" + (f" ({', '.join(parts)})" if parts else ""))
+        return out
+
+
+def compare(a: Evaluation, b: Evaluation, goal_ids: Optional[Sequence[str]] = None) -> PlanDiff:
+    """How plan ``b`` differs from plan ``a`` (success changes of at least
+    half a percentage point)."""
+    ids = list(goal_ids) if goal_ids is not None else list(dict.fromkeys(
+        list(a.success) + list(b.success)))
+    pa = {g: k for k, g in enumerate(a.attempted)}
+    pb = {g: k for k, g in enumerate(b.attempted)}
+    moves = [{"goal": g, "from": pa[g] + 1, "to": pb[g] + 1}
+             for g in a.attempted if g in pb and pa[g] != pb[g]]
+    changes = []
+    for g in ids:
+        before, after = a.success.get(g, 0.0), b.success.get(g, 0.0)
+        if abs(after - before) >= SUCCESS_TOL:
+            changes.append({"goal": g, "before": before, "after": after, "change": after - before})
+    return PlanDiff(
+        cost_change=b.cost - a.cost,
+        human_cost_change=b.human_cost - a.human_cost,
+        robot_cost_change=b.robot_cost - a.robot_cost,
+        order_moves=moves,
+        robot_takes=[g for g in b.attempted if g not in pa],
+        person_takes=[g for g in a.attempted if g not in pb],
+        success_changes=changes,
+    )

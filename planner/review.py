@@ -6,10 +6,20 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from typing import Any, Optional, Sequence
 
-from .plan import SUCCESS_TOL, Evaluation, Instance
+from .plan import Evaluation, Instance, PlanDiff, compare, task_plan
 from .scenario import Diversity, Scenario
-from .search import Callbacks, SolveResult, solve
+from .search import Callbacks, PhaseCallbacks, SolveResult, StoppingCriterion, solve
 from .search.stop import Clock
+from .sensitivity import (
+    counterfactuals_from,
+    relax_tasks,
+    require_tasks,
+    run_tasks,
+    sensitivity_from,
+)
+
+__all__ = ["PlanDiff", "Review", "compare", "d1", "d2", "diverse_plans", "diversity",
+           "pairwise", "review", "select_diverse"]
 
 
 def d1(a: Sequence[str], b: Sequence[str]) -> int:
@@ -56,78 +66,12 @@ def select_diverse(band: Sequence[Evaluation], div: Diversity,
         rest = [p for p in rest if p is not best]
         for p in rest:
             score[id(p)] = min(score[id(p)], diversity(p, best, div.order_weight, div.skip_weight))
-    return chosen
+    # shown in cost order, the optimum first
+    return [first] + sorted(chosen[1:], key=lambda p: (p.cost, tuple(p.attempted)))
 
 
 def pairwise(plans: Sequence[Evaluation], div: Diversity) -> list[list[float]]:
     return [[diversity(a, b, div.order_weight, div.skip_weight) for b in plans] for a in plans]
-
-
-# ---------------------------------------------------------------------------
-# Plan comparison
-
-
-@dataclass
-class PlanDiff:
-    """What changes from plan ``a`` to plan ``b``."""
-
-    cost_change: float
-    human_cost_change: float
-    robot_cost_change: float
-    order_moves: list[dict[str, Any]] = field(default_factory=list)  # goal, from, to (1-based)
-    robot_takes: list[str] = field(default_factory=list)  # skipped in a, attempted in b
-    person_takes: list[str] = field(default_factory=list)  # attempted in a, skipped in b
-    success_changes: list[dict[str, Any]] = field(default_factory=list)  # goal, before, after
-
-    @property
-    def same(self) -> bool:
-        return not (self.order_moves or self.robot_takes or self.person_takes
-                    or self.success_changes) and abs(self.cost_change) < 1e-9
-
-    def to_dict(self) -> dict[str, Any]:
-        return {"cost_change": self.cost_change, "human_cost_change": self.human_cost_change,
-                "robot_cost_change": self.robot_cost_change, "order_moves": self.order_moves,
-                "robot_takes": self.robot_takes, "person_takes": self.person_takes,
-                "success_changes": self.success_changes, "same": self.same}
-
-    def lines(self) -> list[str]:
-        """The difference in words, one change a line."""
-        out = []
-        for g in self.robot_takes:
-            out.append(f"robot now does {g}")
-        for g in self.person_takes:
-            out.append(f"{g} goes to the person")
-        for m in self.order_moves:
-            out.append(f"{m['goal']} moves from position {m['from']} to {m['to']}")
-        for c in self.success_changes:
-            out.append(f"success of {c['goal']}: {c['before']:.2f} -> {c['after']:.2f}")
-        sign = "+" if self.cost_change >= 0 else ""
-        out.append(f"cost {sign}{self.cost_change:.1f} (human {self.human_cost_change:+.1f}, "
-                   f"robot {self.robot_cost_change:+.1f})")
-        return out
-
-
-def compare(a: Evaluation, b: Evaluation, goal_ids: Optional[Sequence[str]] = None) -> PlanDiff:
-    ids = list(goal_ids) if goal_ids is not None else list(dict.fromkeys(
-        list(a.success) + list(b.success)))
-    pa = {g: k for k, g in enumerate(a.attempted)}
-    pb = {g: k for k, g in enumerate(b.attempted)}
-    moves = [{"goal": g, "from": pa[g] + 1, "to": pb[g] + 1}
-             for g in a.attempted if g in pb and pa[g] != pb[g]]
-    changes = []
-    for g in ids:
-        before, after = a.success.get(g, 0.0), b.success.get(g, 0.0)
-        if abs(after - before) >= SUCCESS_TOL:
-            changes.append({"goal": g, "before": before, "after": after, "change": after - before})
-    return PlanDiff(
-        cost_change=b.cost - a.cost,
-        human_cost_change=b.human_cost - a.human_cost,
-        robot_cost_change=b.robot_cost - a.robot_cost,
-        order_moves=moves,
-        robot_takes=[g for g in b.attempted if g not in pa],
-        person_takes=[g for g in a.attempted if g not in pb],
-        success_changes=changes,
-    )
 
 
 # ---------------------------------------------------------------------------
@@ -145,6 +89,7 @@ class Review:
     sensitivity: Optional[Any] = None  # SensitivityReport
     skipped: list[Any] = field(default_factory=list)  # Counterfactual per skipped goal
     elapsed_s: float = 0.0
+    task_plans: list[list[dict[str, Any]]] = field(default_factory=list)  # per diverse plan
 
     @property
     def best(self) -> Optional[Evaluation]:
@@ -163,6 +108,7 @@ class Review:
             "infeasibility": r.infeasibility.to_dict() if r.infeasibility else None,
             "sensitivity": self.sensitivity.to_dict() if self.sensitivity is not None else None,
             "skipped": [c.to_dict() for c in self.skipped],
+            "task_plans": self.task_plans,
             "elapsed_s": self.elapsed_s,
         }
 
@@ -176,23 +122,29 @@ def diverse_plans(result: SolveResult, div: Diversity) -> list[Evaluation]:
 
 def review(problem: Instance | Scenario, *, workers: Optional[int] = None,
            time_limit: Optional[float] = None, callbacks: Optional[Callbacks] = None,
+           stop: Optional[StoppingCriterion] = None,
            with_sensitivity: bool = True, with_skipped: bool = True) -> Review:
     """Optimum and band, diverse plans, the deadline sensitivity table and why
-    each skipped goal was skipped; the re-solves run in ``workers`` processes."""
-    from .sensitivity import counterfactuals_from, relax_tasks, require_tasks, run_tasks, sensitivity_from
-
+    each skipped goal was skipped; the re-solves run in ``workers`` processes,
+    each seeded with the plans known to be feasible in it.  Progress goes to
+    ``callbacks`` with its phase (search, explain, sensitivity, skipped).
+    When ``stop`` fires (a cancel), every solve returns its best plan so far
+    and the review is made of what was found, with each part's status."""
     clock = Clock()
     inst = problem if isinstance(problem, Instance) else Instance.build(problem)
     div = inst.scenario.diversity
-    result = solve(inst, time_limit=time_limit, callbacks=callbacks, collect_band=True)
+    result = solve(inst, time_limit=time_limit, stop=stop, collect_band=True,
+                   callbacks=PhaseCallbacks(callbacks, "search", clock=clock) if callbacks else None)
     diverse = diverse_plans(result, div)
-    rt = relax_tasks(inst) if with_sensitivity and result.best is not None else []
+    rt = relax_tasks(inst, result) if with_sensitivity and result.best is not None else []
     qt = require_tasks(inst, result) if with_skipped else []
-    solved = run_tasks(inst, rt + qt, workers=workers, time_limit=time_limit)
+    solved = run_tasks(inst, rt + qt, workers=workers, time_limit=time_limit, stop=stop,
+                       callbacks=callbacks, clock=clock)
     sens = sensitivity_from(inst, result, rt, solved[:len(rt)]) if rt else None
     skipped = counterfactuals_from(result, qt, solved[len(rt):])
     best = diverse[0] if diverse else None
     return Review(
         result=result, diverse=diverse, diversity_matrix=pairwise(diverse, div),
         diffs=[compare(best, p, inst.goal_ids) for p in diverse] if best else [],
-        sensitivity=sens, skipped=skipped, elapsed_s=clock.elapsed())
+        sensitivity=sens, skipped=skipped, elapsed_s=clock.elapsed(),
+        task_plans=[task_plan(inst, p.actions) for p in diverse])

@@ -11,32 +11,43 @@ from __future__ import annotations
 import atexit
 import multiprocessing
 import os
+import signal
 import threading
 import weakref
 from collections import deque
 from concurrent.futures import Future, ProcessPoolExecutor
+from concurrent.futures import TimeoutError as FutureTimeout
 from concurrent.futures.process import BrokenProcessPool
 from dataclasses import dataclass, field
 from typing import Any, Optional, Sequence
 
-from .plan import Evaluation, Instance, evaluate
-from .review import compare
-from .scenario import replace_goal
-from .search import SolveResult, solve
+from .plan import Evaluation, Instance, compare, evaluate
+from .scenario import ScenarioError, replace_goal
+from .search import Callbacks, PhaseCallbacks, Progress, SolveResult, StoppingCriterion, solve
+from .search.stop import Cancelled, Clock, Status
+
+REPORT_EVERY_S = 0.25  # progress while waiting for the pool: at least twice a second
 
 # ---------------------------------------------------------------------------
-# The tasks (module level, so that worker processes can run them)
+# The tasks (module level, so that worker processes can run them).  A task is
+# (kind, goal, value, seeds): kind "relax" (t_max = value) or "require"; seeds
+# are plans (action tuples) known to be feasible in the variant.
 
 _WORKER_WORLD = None  # the world samples, set once per worker process
+_WORKER_CANCEL = None  # the pool's cancel event, set by the parent
 
 
-def _init_worker(world) -> None:
-    global _WORKER_WORLD
+def _init_worker(world, cancel) -> None:
+    global _WORKER_WORLD, _WORKER_CANCEL
+    # Ctrl-C goes to the whole process group: the parent decides what it
+    # means (it cancels through the event); a worker must not die of it
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
     _WORKER_WORLD = world
+    _WORKER_CANCEL = cancel
 
 
 def _variant(inst: Instance, task: tuple) -> Instance:
-    kind, gid, value = task
+    kind, gid, value = task[:3]
     s = inst.scenario
     if kind == "relax":
         return inst.with_scenario(replace_goal(s, gid, t_max=value))
@@ -47,26 +58,39 @@ def _variant(inst: Instance, task: tuple) -> Instance:
     raise ValueError(kind)
 
 
-def _run(task: tuple, inst: Instance, time_limit: Optional[float] = None) -> SolveResult:
-    return solve(_variant(inst, task), time_limit=time_limit, explain=task[0] == "require")
+def _run(task: tuple, inst: Instance, time_limit: Optional[float] = None,
+         stop: Optional[StoppingCriterion] = None,
+         callbacks: Optional[Callbacks] = None) -> Optional[SolveResult]:
+    """The re-solve of one task, seeded with its known plans; None when the
+    variant itself is not a valid scenario."""
+    try:
+        variant = _variant(inst, task)
+    except ScenarioError:
+        return None
+    seeds = task[3] if len(task) > 3 else ()
+    return solve(variant, time_limit=time_limit, stop=stop, callbacks=callbacks,
+                 explain=task[0] == "require", incumbents=seeds)
 
 
-def _run_in_worker(args: tuple) -> SolveResult:
+def _run_in_worker(args: tuple) -> Optional[SolveResult]:
     scenario, task, time_limit = args
     assert _WORKER_WORLD is not None
-    return _run(task, Instance.build(scenario, _WORKER_WORLD), time_limit)
+    stop = Cancelled(_WORKER_CANCEL.is_set) if _WORKER_CANCEL is not None else None
+    return _run(task, Instance.build(scenario, _WORKER_WORLD), time_limit, stop)
 
 
 class _Pool:
     """One process pool per world, kept between calls: a refinement loop or a
     worker re-plans many revisions on the same samples, and a warm pool costs
     neither the start-up nor the first-touch slowness of new processes.  The
-    world reaches the workers once, when they fork."""
+    world reaches the workers once, when they fork, with an event the parent
+    sets to cancel the tasks they are running."""
 
     def __init__(self) -> None:
         self.executor: Optional[ProcessPoolExecutor] = None
         self.world_ref = None
         self.workers = 0
+        self.cancel = None
 
     def get(self, world, workers: int) -> ProcessPoolExecutor:
         if (self.executor is not None and self.workers >= workers
@@ -75,8 +99,10 @@ class _Pool:
             return self.executor
         self.close()
         ctx = multiprocessing.get_context("fork")
+        self.cancel = ctx.Event()
         self.executor = ProcessPoolExecutor(max_workers=workers, mp_context=ctx,
-                                            initializer=_init_worker, initargs=(world,))
+                                            initializer=_init_worker,
+                                            initargs=(world, self.cancel))
         self.world_ref = weakref.ref(world)
         self.workers = workers
         return self.executor
@@ -97,21 +123,56 @@ def close_pool() -> None:
     _POOL.close()
 
 
+PHASES = {"relax": "sensitivity", "require": "skipped"}
+
+
 def run_tasks(inst: Instance, tasks: Sequence[tuple], *, workers: Optional[int] = None,
-              time_limit: Optional[float] = None) -> list[SolveResult]:
+              time_limit: Optional[float] = None, stop: Optional[StoppingCriterion] = None,
+              callbacks: Optional[Callbacks] = None,
+              clock: Optional[Clock] = None) -> list[Optional[SolveResult]]:
     """Solve each variant, on ``workers`` processes in all (default: the
     machine's cores): this one and a pool of ``workers - 1``.  Each pool
     worker gets the next task from the front of the list the moment it
     finishes one (a done-callback submits it); this process solves from the
     back in the meantime, so no process idles while tasks are left.  The
-    results come back in the order of ``tasks``."""
+    results come back in the order of ``tasks`` (None for a variant that is
+    not a valid scenario).
+
+    ``stop`` ends every re-solve, here and in the pool (a cancelled task
+    returns its best plan so far); progress goes to ``callbacks`` at least
+    twice a second, with the phase of the task and the count done."""
     if not tasks:
         return []
+    clock = clock or Clock()
+    done = [0]
+    last = [clock.elapsed()]
+
+    def report(phase: str, pr: Optional[Progress] = None) -> None:
+        if callbacks is None:
+            return
+        last[0] = clock.elapsed()
+        pr = pr or Progress(nodes=0, elapsed_s=last[0], incumbent=None, lower_bound=0.0,
+                            open_nodes=0)
+        callbacks.on_progress(PhaseCallbacks(None, phase, clock=clock, tasks_done=done[0],
+                                             tasks_total=len(tasks)).relabel(pr))
+
+    def here(i: int) -> Optional[SolveResult]:
+        phase = PHASES.get(tasks[i][0], tasks[i][0])
+        cb = PhaseCallbacks(callbacks, phase, clock=clock, tasks_done=done[0],
+                            tasks_total=len(tasks)) if callbacks is not None else None
+        r = _run(tasks[i], inst, time_limit, stop, cb)
+        done[0] += 1
+        report(phase)
+        return r
+
     total = workers if workers is not None else (os.cpu_count() or 1)
     if total <= 1 or len(tasks) == 1:
-        return [_run(t, inst, time_limit) for t in tasks]
+        return [here(i) for i in range(len(tasks))]
     ex = _POOL.get(inst.world, total - 1)
+    cancel = _POOL.cancel
+    cancel.clear()
     results: list[Optional[SolveResult]] = [None] * len(tasks)
+    ran = [False] * len(tasks)
     # likely longest first: a goal with an early deadline, relaxed or
     # required, opens more of the search tree than a late one
     deadline = {g.id: g.t_max for g in inst.scenario.goals}
@@ -119,10 +180,13 @@ def run_tasks(inst: Instance, tasks: Sequence[tuple], *, workers: Optional[int] 
     cond = threading.Condition()
     futures: list[tuple[int, Future]] = []
     state = {"claimed": 0, "broken": False}  # claimed: taken for the pool, not yet submitted
+    phase_of = PHASES.get(tasks[0][0], tasks[0][0])
 
     def feed(_done: Optional[Future] = None) -> None:
         with cond:
-            if state["broken"] or not queue:
+            if _done is not None:
+                done[0] += 1
+            if state["broken"] or not queue or cancel.is_set():
                 return
             i = queue.popleft()
             state["claimed"] += 1
@@ -141,34 +205,53 @@ def run_tasks(inst: Instance, tasks: Sequence[tuple], *, workers: Optional[int] 
             cond.notify_all()
         f.add_done_callback(feed)
 
+    def stopped() -> bool:
+        if stop is None:
+            return False
+        pr = Progress(nodes=0, elapsed_s=clock.elapsed(), incumbent=None, lower_bound=0.0,
+                      open_nodes=0)
+        if stop(pr):
+            cancel.set()
+        return cancel.is_set()
+
     try:
         for _ in range(total - 1):
             feed()
-        while True:
+        while not stopped():
             with cond:
                 if not queue:
                     break
                 i = queue.pop()
-            results[i] = _run(tasks[i], inst, time_limit)
-        with cond:  # the queue is empty: no callback can claim a task any more
+            results[i], ran[i] = here(i), True
+        with cond:  # the queue is empty (or cancelled): no callback claims a task any more
+            queue_left = list(queue)
+            queue.clear()
             cond.wait_for(lambda: state["claimed"] == 0)
             pending = list(futures)
         for i, f in pending:
-            try:
-                results[i] = f.result()
-            except BrokenProcessPool:  # a worker died (killed, out of memory): run it here
-                state["broken"] = True
-                results[i] = _run(tasks[i], inst, time_limit)
-        for i, r in enumerate(results):  # what a broken pool never took
-            if r is None:
-                results[i] = _run(tasks[i], inst, time_limit)
+            while True:
+                try:
+                    results[i], ran[i] = f.result(timeout=REPORT_EVERY_S), True
+                    break
+                except FutureTimeout:
+                    stopped()
+                    if clock.elapsed() - last[0] >= REPORT_EVERY_S:
+                        report(phase_of)
+                except BrokenProcessPool:  # a worker died (killed, out of memory): run it here
+                    state["broken"] = True
+                    results[i], ran[i] = here(i), True
+                    break
+        for i in range(len(tasks)):  # what a broken pool never took
+            if not ran[i]:
+                results[i], ran[i] = here(i), True
     finally:
         with cond:
             queue.clear()  # on an error here, stop feeding the pool
         if state["broken"]:
             _POOL.close()
-    assert all(r is not None for r in results)
-    return results  # type: ignore[return-value]
+        else:
+            cancel.clear()
+    return results
 
 
 # ---------------------------------------------------------------------------
@@ -185,10 +268,15 @@ class SensitivityRow:
     status: str
     plan: Optional[Evaluation] = field(default=None, repr=False)
 
+    @property
+    def proven(self) -> bool:
+        """The relaxed optimum is proven (not cut short by a limit or a cancel)."""
+        return self.status in (Status.OPTIMAL.value, Status.INFEASIBLE.value)
+
     def to_dict(self) -> dict[str, Any]:
         return {"goal": self.goal, "relaxed_t_max": self.relaxed_t_max, "cost": self.cost,
                 "reduction_pct": self.reduction_pct, "plan_changed": self.plan_changed,
-                "status": self.status}
+                "status": self.status, "proven": self.proven}
 
 
 @dataclass
@@ -216,37 +304,56 @@ def reduction(base: Optional[float], relaxed: Optional[float]) -> Optional[float
     return 0.0 if abs(red) < 1e-9 else red  # equal costs up to rounding
 
 
-def relax_tasks(inst: Instance) -> list[tuple]:
-    """One re-solve per goal not in must_skip: its t_max raised by relax_s."""
+def _known_plans(base: Optional[SolveResult]) -> list[tuple]:
+    """The plans a solve found feasible (its optimum and its band), as action tuples."""
+    if base is None or base.best is None:
+        return []
+    plans = [base.best] + [p for p in base.band if p is not base.best]
+    return list(dict.fromkeys(tuple(p.actions) for p in plans))
+
+
+def relax_tasks(inst: Instance, base: Optional[SolveResult] = None) -> list[tuple]:
+    """One re-solve per goal not in must_skip: its t_max raised by relax_s,
+    seeded with every plan ``base`` found feasible (a later deadline keeps
+    them feasible and only raises their success, so the relaxed optimum is
+    never costlier than the base, even when a limit stops the re-solve)."""
     s = inst.scenario
     relax = s.sensitivity.relax_s
-    return [("relax", g.id, g.t_max + relax) for g in s.goals
+    seeds = tuple(_known_plans(base))
+    return [("relax", g.id, g.t_max + relax, seeds) for g in s.goals
             if g.id not in s.constraints.must_skip]
 
 
 def sensitivity(inst: Instance, base: Optional[SolveResult] = None, *,
-                workers: Optional[int] = None, time_limit: Optional[float] = None) -> SensitivityReport:
+                workers: Optional[int] = None, time_limit: Optional[float] = None,
+                stop: Optional[StoppingCriterion] = None,
+                callbacks: Optional[Callbacks] = None) -> SensitivityReport:
     """Relax each goal's deadline by ``sensitivity.relax_s`` (every goal not in
     must_skip) and solve again exactly on the same samples."""
     if base is None:
-        base = solve(inst, time_limit=time_limit)
-    tasks = relax_tasks(inst)
-    return sensitivity_from(inst, base, tasks, run_tasks(inst, tasks, workers=workers,
-                                                         time_limit=time_limit))
+        base = solve(inst, time_limit=time_limit, stop=stop, callbacks=callbacks,
+                     collect_band=True)
+    tasks = relax_tasks(inst, base)
+    return sensitivity_from(inst, base, tasks, run_tasks(
+        inst, tasks, workers=workers, time_limit=time_limit, stop=stop, callbacks=callbacks))
 
 
 def sensitivity_from(inst: Instance, base: SolveResult, tasks: Sequence[tuple],
-                     results: Sequence[SolveResult]) -> SensitivityReport:
+                     results: Sequence[Optional[SolveResult]]) -> SensitivityReport:
     base_cost = base.best.cost if base.best is not None else None
     rows = []
-    for (kind, gid, t_max), r in zip(tasks, results):
+    for task, r in zip(tasks, results):
+        kind, gid, t_max = task[:3]
+        if r is None:  # the relaxed deadline is not a valid scenario (out of range)
+            rows.append(SensitivityRow(gid, t_max, None, None, False, "invalid"))
+            continue
         cost = r.best.cost if r.best is not None else None
         red = reduction(base_cost, cost)
         changed = (r.best is None) != (base.best is None)
         if r.best is not None and base.best is not None and r.best.actions != base.best.actions:
             # a tied optimum is no change: the current plan, run under the
             # relaxed deadline, is still as good as the relaxed optimum
-            again = evaluate(_variant(inst, (kind, gid, t_max)), base.best.actions)
+            again = evaluate(_variant(inst, task), base.best.actions)
             changed = not (again.feasible and again.cost <= r.best.cost + 1e-9 * max(1.0, abs(cost)))
         rows.append(SensitivityRow(gid, t_max, cost, red, changed, r.status.value, r.best))
     return SensitivityReport(base_cost, inst.scenario.sensitivity.relax_s, rows)
@@ -271,36 +378,50 @@ class Counterfactual:
     reason: str
     infeasibility: Optional[dict[str, Any]] = None
 
+    @property
+    def proven(self) -> bool:
+        return self.status in (Status.OPTIMAL.value, Status.INFEASIBLE.value)
+
     def to_dict(self) -> dict[str, Any]:
-        return {"goal": self.goal, "status": self.status, "cost": self.cost,
-                "cost_change": self.cost_change, "success": self.success,
+        return {"goal": self.goal, "status": self.status, "proven": self.proven,
+                "cost": self.cost, "cost_change": self.cost_change, "success": self.success,
                 "drops": self.drops, "dropped_goals": self.dropped_goals,
                 "reason": self.reason, "infeasibility": self.infeasibility,
                 "plan": self.plan.to_dict() if self.plan is not None else None}
 
 
 def counterfactuals(inst: Instance, base: SolveResult, *, workers: Optional[int] = None,
-                    time_limit: Optional[float] = None) -> list[Counterfactual]:
+                    time_limit: Optional[float] = None,
+                    stop: Optional[StoppingCriterion] = None) -> list[Counterfactual]:
     """For each goal the optimum skips (and the person has not taken over):
     solve with that goal required, and say what it costs and who pays."""
     tasks = require_tasks(inst, base)
     return counterfactuals_from(base, tasks, run_tasks(inst, tasks, workers=workers,
-                                                       time_limit=time_limit))
+                                                       time_limit=time_limit, stop=stop))
 
 
 def require_tasks(inst: Instance, base: SolveResult) -> list[tuple]:
-    """One re-solve per goal the optimum skips (not taken over by the person)."""
+    """One re-solve per goal the optimum skips (not taken over by the person),
+    seeded with the plans of ``base``'s band that do that goal."""
     if base.best is None:
         return []
     skip = inst.scenario.constraints.must_skip
-    return [("require", g, None) for g in base.best.skipped if g not in skip]
+    plans = [base.best] + [p for p in base.band if p is not base.best]
+    out = []
+    for g in base.best.skipped:
+        if g in skip:
+            continue
+        seeds = tuple(dict.fromkeys(tuple(p.actions) for p in plans if g in p.attempted))
+        out.append(("require", g, None, seeds))
+    return out
 
 
 def counterfactuals_from(base: SolveResult, tasks: Sequence[tuple],
-                         results: Sequence[SolveResult]) -> list[Counterfactual]:
+                         results: Sequence[Optional[SolveResult]]) -> list[Counterfactual]:
     if base.best is None:
         return []
-    return [explain_skip(base.best, gid, r) for (_, gid, _), r in zip(tasks, results)]
+    return [explain_skip(base.best, task[1], r) for task, r in zip(tasks, results)
+            if r is not None]
 
 
 def explain_skip(best: Evaluation, gid: str, r: SolveResult) -> Counterfactual:
@@ -319,9 +440,12 @@ def explain_skip(best: Evaluation, gid: str, r: SolveResult) -> Counterfactual:
     parts = [f"doing {gid} (success {p.success[gid]:.2f}) costs {change:+.1f}"]
     if dropped:
         parts.append("the robot would then skip " + ", ".join(dropped))
-    lowered = [d for d in drops if d["goal"] not in dropped]
+    lowered = [d for d in drops if d["goal"] not in dropped
+               and f"{d['before']:.2f}" != f"{d['after']:.2f}"]
     if lowered:
         parts.append("and lower the success of " + ", ".join(
             f"{d['goal']} {d['before']:.2f} -> {d['after']:.2f}" for d in lowered))
+    if r.status != Status.OPTIMAL:
+        parts.append(f"not proven: the search stopped early ({r.status.value})")
     return Counterfactual(gid, r.status.value, p, p.cost, change, p.success[gid], drops,
                           dropped, "; ".join(parts))

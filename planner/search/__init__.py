@@ -2,11 +2,11 @@
 
 from __future__ import annotations
 
-from typing import Optional
+from typing import Optional, Sequence
 
 import numpy as np
 
-from ..plan import EPS, Instance, evaluate
+from ..plan import EPS, Action, Instance, evaluate
 from ..scenario import Scenario
 from .bnb import BranchAndBound, greedy_plan
 from .stop import (
@@ -18,6 +18,7 @@ from .stop import (
     Infeasibility,
     MaxNodes,
     MaxRuntime,
+    PhaseCallbacks,
     Progress,
     SolveResult,
     Status,
@@ -26,7 +27,7 @@ from .stop import (
 
 __all__ = [
     "AnyOf", "Callbacks", "Cancelled", "FunctionCallbacks", "Infeasibility", "MaxNodes",
-    "MaxRuntime", "Progress", "SolveResult", "Status", "StoppingCriterion", "solve",
+    "MaxRuntime", "PhaseCallbacks", "Progress", "SolveResult", "Status", "StoppingCriterion", "solve",
     "explain_infeasibility",
 ]
 
@@ -34,15 +35,19 @@ __all__ = [
 def solve(problem: Instance | Scenario, *, time_limit: Optional[float] = None,
           node_limit: Optional[int] = None, stop: Optional[StoppingCriterion] = None,
           callbacks: Optional[Callbacks] = None, collect_band: bool = False,
-          explain: bool = True) -> SolveResult:
+          explain: bool = True, incumbents: Sequence[Sequence[Action]] = ()) -> SolveResult:
     """The exact optimum of the sampled problem (or the best plan found when a
     limit stops the search, with its proven lower bound and gap).
 
     With ``collect_band`` every feasible plan within the scenario's
     ``diversity.band`` of the optimum is kept (one per attempted order, the
     cheapest action plan each, up to ``band_limit``) in ``result.band``.
+    ``incumbents`` are plans (action lists) known or hoped to be feasible:
+    each valid one is offered before the search starts, so the answer is
+    never worse than the best of them, whatever stops the search.
     An infeasible result is explained within what is left of the time limit
-    (and stops on the same cancellation)."""
+    (and stops on the same cancellation), reporting progress as phase
+    ``explain``."""
     inst = problem if isinstance(problem, Instance) else Instance.build(problem)
     clock = Clock()
     crit = [c for c in (stop,
@@ -51,12 +56,17 @@ def solve(problem: Instance | Scenario, *, time_limit: Optional[float] = None,
     criterion = None if not crit else (crit[0] if len(crit) == 1 else AnyOf(*crit))
     div = inst.scenario.diversity
     bnb = BranchAndBound(inst)
+    index = {gid: k for k, gid in enumerate(inst.goal_ids)}
+    seeds = [[(0 if kind == "pick" else 1, index[g]) for kind, g in acts]
+             for acts in incumbents if all(g in index for _, g in acts)]
     result = bnb.solve(stop=criterion, callbacks=callbacks, band=div.band,
                        band_limit=div.band_limit, collect_band=collect_band,
-                       incumbent_actions=greedy_plan(inst))
+                       incumbent_actions=greedy_plan(inst), incumbents=seeds)
     if result.status == Status.INFEASIBLE and explain:
         budget = None if time_limit is None else max(0.05, time_limit - clock.elapsed())
-        result.infeasibility = explain_infeasibility(inst, time_limit=budget, stop=stop)
+        result.infeasibility = explain_infeasibility(
+            inst, time_limit=budget, stop=stop,
+            callbacks=PhaseCallbacks(callbacks, "explain", clock=clock) if callbacks else None)
     return result
 
 
@@ -65,8 +75,23 @@ class _FirstFeasible:
         return progress.incumbent is not None
 
 
+def feasible(inst: Instance, scenario: Scenario, *, stop: Optional[StoppingCriterion] = None,
+             callbacks: Optional[Callbacks] = None) -> Optional[bool]:
+    """Has ``scenario`` (a variant of the instance's, on the same samples) a
+    feasible plan?  None: stopped before knowing."""
+    variant = inst.with_scenario(scenario)
+    first = _FirstFeasible()
+    r = BranchAndBound(variant).solve(stop=AnyOf(first, stop) if stop is not None else first,
+                                      callbacks=callbacks,
+                                      incumbent_actions=greedy_plan(variant))
+    if r.best is not None:
+        return True
+    return False if r.status == Status.INFEASIBLE else None
+
+
 def _feasible(inst: Instance, must: set[int], floors: dict[int, float],
-              stop: Optional[StoppingCriterion]) -> Optional[bool]:
+              stop: Optional[StoppingCriterion],
+              callbacks: Optional[Callbacks] = None) -> Optional[bool]:
     """Is there a plan meeting these constraints? None: stopped before knowing."""
     s = inst.scenario
     goals = []
@@ -77,13 +102,8 @@ def _feasible(inst: Instance, must: set[int], floors: dict[int, float],
             goals.append(g)
     cons = s.constraints.model_copy(update={
         "must_attempt": tuple(inst.goal_ids[k] for k in sorted(must))})
-    variant = inst.with_scenario(s.model_copy(update={"goals": tuple(goals), "constraints": cons}))
-    first = _FirstFeasible()
-    r = BranchAndBound(variant).solve(stop=AnyOf(first, stop) if stop is not None else first,
-                                      incumbent_actions=greedy_plan(variant))
-    if r.best is not None:
-        return True
-    return False if r.status == Status.INFEASIBLE else None
+    return feasible(inst, s.model_copy(update={"goals": tuple(goals), "constraints": cons}),
+                    stop=stop, callbacks=callbacks)
 
 
 def best_success_bounds(inst: Instance, goals: list[int]) -> list[float]:
@@ -119,12 +139,15 @@ def best_success_first(inst: Instance, g: int) -> float:
 
 
 def explain_infeasibility(inst: Instance, *, time_limit: Optional[float] = None,
-                          stop: Optional[StoppingCriterion] = None) -> Infeasibility:
+                          stop: Optional[StoppingCriterion] = None,
+                          callbacks: Optional[Callbacks] = None) -> Infeasibility:
     """Which constraints cannot hold together (a deletion filter over the
     must-attempt and minimum-success constraints yields an irreducible set),
-    with the best success reachable for each goal concerned.  Given a time
-    limit or a stop, a constraint whose test is cut short is kept, and the
-    explanation says it may not be minimal."""
+    with the best success reachable for each goal concerned, and the single
+    inputs that would make the problem feasible.  Given a time limit or a
+    stop, a constraint whose test is cut short is kept, and the explanation
+    says it may not be minimal.  Every test reports its progress to
+    ``callbacks`` (at least twice a second)."""
     ids = inst.goal_ids
     clock = Clock()
     required = [k for k in range(inst.n_goals) if inst.must_attempt[k] or inst.in_payload[k]]
@@ -132,17 +155,20 @@ def explain_infeasibility(inst: Instance, *, time_limit: Optional[float] = None,
     atoms += [("min_success", k) for k in required if inst.min_success[k] > EPS]
     minimal = True
 
-    def feasible(kept: list[tuple[str, int]]) -> Optional[bool]:
-        must = {k for kind, k in kept if kind == "must_attempt"}
-        floors = {k: float(inst.min_success[k]) for kind, k in kept if kind == "min_success"}
+    def criterion() -> Optional[StoppingCriterion]:
         crit = [c for c in (stop, MaxRuntime(max(0.01, time_limit - clock.elapsed()))
                             if time_limit is not None else None) if c is not None]
-        return _feasible(inst, must, floors, AnyOf(*crit) if crit else None)
+        return AnyOf(*crit) if crit else None
+
+    def holds(kept: list[tuple[str, int]]) -> Optional[bool]:
+        must = {k for kind, k in kept if kind == "must_attempt"}
+        floors = {k: float(inst.min_success[k]) for kind, k in kept if kind == "min_success"}
+        return _feasible(inst, must, floors, criterion(), callbacks)
 
     kept = list(atoms)
     for a in list(atoms):
         trial = [x for x in kept if x != a]
-        answer = feasible(trial)
+        answer = holds(trial)
         if answer is None:
             minimal = False  # not known: keep the constraint
         elif not answer:
@@ -168,7 +194,67 @@ def explain_infeasibility(inst: Instance, *, time_limit: Optional[float] = None,
     else:
         msg = ("these constraints cannot hold together: " + "; ".join(described)
                + ". Best success possible for each: " + ", ".join(parts))
+    suggestions = single_input_fixes(inst, kept, best, stop=criterion, callbacks=callbacks)
+    if suggestions:
+        msg += ". A single input makes a plan possible: " + ", or ".join(
+            x["text"] for x in suggestions)
     if not minimal:
         msg += " (the time limit cut the analysis short: the list may hold more than needed)"
     return Infeasibility(message=msg, constraints=described, best_success=best,
-                         goals=[ids[k] for k in goals], first_success=first, minimal=minimal)
+                         goals=[ids[k] for k in goals], first_success=first, minimal=minimal,
+                         suggestions=suggestions)
+
+
+def single_input_fixes(inst: Instance, kept: list[tuple[str, int]], best: dict[str, float], *,
+                       stop, callbacks: Optional[Callbacks] = None) -> list[dict]:
+    """For the goals of an irreducible set, the single inputs (paper Table I)
+    that make the whole problem feasible, each tested by a search: let the
+    person take a required goal (x3), lower a minimum success to the highest
+    value that works (x4, found by bisection over the shares k/N; rounded
+    down to two decimals), or relax a deadline by ``sensitivity.relax_s``
+    (x1).  ``stop`` is called for a fresh stopping criterion per test."""
+    s = inst.scenario
+    ids = inst.goal_ids
+    N = inst.n_samples
+    out: list[dict] = []
+    cons = s.constraints
+
+    def works(scenario: Scenario) -> bool:
+        return feasible(inst, scenario, stop=stop(), callbacks=callbacks) is True
+
+    def with_goal(k: int, **update) -> Scenario:
+        goals = tuple(g.model_copy(update=update) if j == k else g for j, g in enumerate(s.goals))
+        return s.model_copy(update={"goals": goals})
+
+    for k in sorted({k for _, k in kept}):
+        gid = ids[k]
+        if any(kind == "min_success" and j == k for kind, j in kept):
+            if works(with_goal(k, min_success=0.0)):
+                lo, hi = 0, int(np.floor(best.get(gid, 1.0) * N + 1e-9))  # lo works
+                while lo < hi:
+                    mid = (lo + hi + 1) // 2
+                    if works(with_goal(k, min_success=mid / N)):
+                        lo = mid
+                    else:
+                        hi = mid - 1
+                value = np.floor(lo / N * 100 + 1e-9) / 100
+                if value + 1e-9 < inst.min_success[k]:
+                    out.append({"inputs": [{"kind": "x4", "goal": gid, "min_success": float(value)}],
+                                "text": f"lower {gid}'s minimum to {value:.2f}"})
+        if inst.must_attempt[k] and not inst.in_payload[k]:
+            variant = s.model_copy(update={"constraints": cons.model_copy(update={
+                "must_attempt": tuple(g for g in cons.must_attempt if g != gid),
+                "must_skip": tuple(cons.must_skip) + (gid,)})})
+            if works(variant):
+                out.append({"inputs": [{"kind": "x3", "goal": gid}],
+                            "text": f"let the person take {gid}"})
+        t_max = float(inst.t_max[k]) + s.sensitivity.relax_s
+        if works(with_goal(k, t_max=t_max)):
+            out.append({"inputs": [{"kind": "x1", "goal": gid, "t_max": t_max}],
+                        "text": f"move {gid}'s deadline to {_mmss(t_max)}"})
+    return out
+
+
+def _mmss(seconds: float) -> str:
+    m, sec = divmod(int(round(seconds)), 60)
+    return f"{m}:{sec:02d}"

@@ -24,7 +24,7 @@ from __future__ import annotations
 
 import heapq
 from dataclasses import dataclass
-from typing import Optional
+from typing import Optional, Sequence
 
 import numpy as np
 
@@ -207,7 +207,11 @@ class BranchAndBound:
               callbacks: Optional[Callbacks] = None,
               band: float = 0.0, band_limit: int = 1,
               collect_band: bool = False,
-              incumbent_actions: Optional[list[tuple[int, int]]] = None) -> SolveResult:
+              incumbent_actions: Optional[list[tuple[int, int]]] = None,
+              incumbents: Sequence[Sequence[tuple[int, int]]] = ()) -> SolveResult:
+        """Best first from the root; ``incumbent_actions`` and ``incumbents``
+        are plans (coded actions) offered before the first expansion, e.g. a
+        greedy plan or plans known to be feasible (an invalid one is ignored)."""
         inst = self.inst
         clock = Clock()
         cb = callbacks or Callbacks()
@@ -289,8 +293,8 @@ class BranchAndBound:
                          None, None, (), root_bound, 0)
             offer(root)
             push(root)
-        if incumbent_actions:
-            self._seed(incumbent_actions, offer)
+        for seed in ([incumbent_actions] if incumbent_actions else []) + list(incumbents):
+            self._seed(seed, offer)
 
         status = None
         stopped_by: Optional[str] = None
@@ -432,7 +436,8 @@ class BranchAndBound:
                 order + (g,))
 
     def _seed(self, actions, offer) -> None:
-        """Offer a known plan (e.g. a greedy one) as the first incumbent."""
+        """Offer a known plan (e.g. a greedy one) as an incumbent, if it is
+        valid here (section 4's rules; ``offer`` checks must_attempt)."""
         inst = self.inst
         picked = sum(1 << g for g in range(self.G) if inst.in_payload[g])
         state = (inst.start, picked, 0, bin(picked).count("1"), np.full(self.N, inst.start_time),
@@ -440,6 +445,10 @@ class BranchAndBound:
         node = None
         for kind, g in actions:
             loc, picked, placed, load, t, acc, _, order = state
+            bit = 1 << g
+            if inst.must_skip[g] or (kind == 0 and (picked & bit or load >= inst.capacity)) \
+                    or (kind == 1 and (not picked & bit or placed & bit)):
+                return
             state = self._step(loc, t, picked, placed, load, acc, order, kind, g)
             if state is None:
                 return

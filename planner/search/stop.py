@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import enum
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import TYPE_CHECKING, Any, Callable, Optional, Protocol
 
 if TYPE_CHECKING:  # pragma: no cover
@@ -32,6 +32,12 @@ class Progress:
     incumbent: Optional[float]  # cost of the best plan so far (None: none yet)
     lower_bound: float
     open_nodes: int
+    # what is being solved: "search" (the scenario itself), "explain" (why no
+    # plan exists), "sensitivity" (relaxed deadlines), "skipped" (why goals
+    # are skipped); during a review's re-solves, how many of them are done
+    phase: str = "search"
+    tasks_done: int = 0
+    tasks_total: int = 0
 
     @property
     def gap(self) -> Optional[float]:
@@ -111,6 +117,32 @@ class FunctionCallbacks(Callbacks):
         self._fn(progress)
 
 
+class PhaseCallbacks(Callbacks):
+    """Forwards an inner solve's progress under a phase name, with the task
+    counts and the elapsed time of the whole job (``clock``)."""
+
+    def __init__(self, inner: Optional[Callbacks], phase: str, *, clock: Optional["Clock"] = None,
+                 tasks_done: int = 0, tasks_total: int = 0):
+        self.inner = inner
+        self.phase = phase
+        self.clock = clock
+        self.tasks_done = tasks_done
+        self.tasks_total = tasks_total
+
+    def relabel(self, progress: Progress) -> Progress:
+        return replace(progress, phase=self.phase, tasks_done=self.tasks_done,
+                       tasks_total=self.tasks_total,
+                       elapsed_s=self.clock.elapsed() if self.clock else progress.elapsed_s)
+
+    def on_progress(self, progress: Progress) -> None:
+        if self.inner is not None:
+            self.inner.on_progress(self.relabel(progress))
+
+    def on_incumbent(self, cost: float, progress: Progress) -> None:
+        if self.inner is not None and self.phase == "search":
+            self.inner.on_incumbent(cost, self.relabel(progress))
+
+
 class Clock:
     """The only clock the search reads (monotonic)."""
 
@@ -131,11 +163,15 @@ class Infeasibility:
     goals: list[str] = field(default_factory=list)
     first_success: dict[str, float] = field(default_factory=dict)  # reached doing it first
     minimal: bool = True  # False: a time limit cut the analysis short
+    # single inputs that make the problem feasible: {"inputs": [{"kind", "goal",
+    # "t_max"? | "min_success"?}], "text": "lower g1's minimum to 0.66"}
+    suggestions: list[dict[str, Any]] = field(default_factory=list)
 
     def to_dict(self) -> dict[str, Any]:
         return {"message": self.message, "constraints": list(self.constraints),
                 "goals": list(self.goals), "best_success": dict(self.best_success),
-                "first_success": dict(self.first_success), "minimal": self.minimal}
+                "first_success": dict(self.first_success), "minimal": self.minimal,
+                "suggestions": [dict(s) for s in self.suggestions]}
 
 
 @dataclass
