@@ -2,6 +2,9 @@
 
 from __future__ import annotations
 
+import math
+import time
+
 import numpy as np
 import pytest
 
@@ -17,6 +20,8 @@ from planner.search import (
     Status,
     solve,
 )
+
+from .enumerator import run_plan
 
 
 @pytest.fixture(scope="module")
@@ -40,13 +45,24 @@ def test_more_nodes_never_give_a_worse_plan(big):
 
 
 def test_time_limit_stops_with_bound_and_gap(big):
-    r = solve(big, time_limit=0.05)
-    assert r.status in (Status.FEASIBLE, Status.OPTIMAL)
-    assert r.elapsed_s < 2.0
-    assert r.best is not None
-    if r.status == Status.FEASIBLE:
-        assert r.lower_bound <= r.best.cost + 1e-9
-        assert r.gap is not None and r.gap >= 0
+    """A solve of 15 goals needs about 1,000 nodes (0.2 s here) to prove its
+    optimum; stopped after 0.02 s it must come back within the limit (the
+    test's own clock, with slack for a loaded machine), as ``feasible``, with a
+    plan the test simulator finds feasible at the cost reported, and with a
+    lower bound that is no more than the proven optimum of an unlimited solve,
+    and the gap (cost - bound) / cost."""
+    t0 = time.perf_counter()
+    r = solve(big, time_limit=0.02)
+    wall = time.perf_counter() - t0
+    assert wall < 0.02 + 0.5
+    assert r.status == Status.FEASIBLE and r.stopped_by == "limit"
+    ran = run_plan(big.scenario, big.world, r.best.actions)
+    assert ran.feasible and r.best.cost == pytest.approx(ran.cost, rel=1e-12)
+    full = solve(big)
+    assert full.status == Status.OPTIMAL
+    assert r.lower_bound <= full.best.cost + 1e-9 <= r.best.cost + 2e-9
+    assert r.gap == pytest.approx((r.best.cost - r.lower_bound) / r.best.cost, rel=1e-12)
+    assert r.gap > 0
 
 
 def test_cancellation_keeps_a_valid_result(big):
@@ -115,8 +131,21 @@ def _two_goal_doc(**goal_updates):
 
 
 def test_each_goal_alone_is_fine_but_not_both():
-    # g1 alone arrives after 62 s, g2 alone after 77 s: either goal alone
-    # arrives in time, but not both
+    """Times by hand.  The floor is 12 x 4 cells of 5 m without zones, so
+    every leg takes its length / 1.3 m/s in every sample.  A is cell (0, 0), B
+    (11, 0), C (0, 3): A-B is 11 straight steps (55 m), A-C 3 steps (15 m), C-B
+    3 diagonal and 8 straight steps.  Capacity 1, pick and place 10 s, both
+    windows 0..100 s, minimum success 0.1 (the default)."""
+    v = 1.3
+    ab, ac, cb = 55.0, 15.0, 3 * 5 * math.sqrt(2) + 8 * 5
+    g1_alone = 10 + ab / v + 10  # pick at A, drive to B, place: 62.3 s
+    g2_alone = ac / v + 10 + cb / v + 10  # to C, pick, to B, place: 78.6 s
+    g1_then_g2 = g1_alone + cb / v + 10 + cb / v + 10
+    g2_then_g1 = g2_alone + ab / v + 10 + ab / v + 10
+    assert max(g1_alone, g2_alone) <= 100 < min(g1_then_g2, g2_then_g1)
+    # so the second goal of either order fails in every sample (success 0 <
+    # 0.1): with both required nothing is feasible, yet each alone succeeds
+    # in every sample
     doc = _two_goal_doc()
     doc["constraints"] = {"must_attempt": ["g1", "g2"]}
     r = solve(parse_scenario(doc))
@@ -124,10 +153,16 @@ def test_each_goal_alone_is_fine_but_not_both():
     inf = r.infeasibility
     assert set(inf.goals) == {"g1", "g2"}
     assert any("must_attempt g1" in c for c in inf.constraints)
-    assert any("must_attempt g2" in c for c in inf.constraints) or any("g2" in c for c in inf.constraints)
-    assert inf.best_success["g1"] == 1.0 and inf.best_success["g2"] == 1.0
+    assert any("g2" in c for c in inf.constraints)
+    assert inf.best_success == {"g1": 1.0, "g2": 1.0}
+    # with g1 alone required, the optimum does g1 only: g2's human effort
+    # 0.01 * (C-B and back)^2, plus 0.1 per metre of the robot's 55 m for g1
     doc["constraints"] = {"must_attempt": ["g1"]}
-    assert solve(parse_scenario(doc)).status == Status.OPTIMAL
+    r = solve(parse_scenario(doc))
+    assert r.status == Status.OPTIMAL
+    assert r.best.actions == [("pick", "g1"), ("place", "g1")]
+    assert r.best.cost == pytest.approx(0.01 * (2 * cb) ** 2 + 0.1 * ab, rel=1e-12)
+    assert r.best.success == {"g1": 1.0, "g2": 0.0}
 
 
 def test_a_required_goal_that_cannot_reach_its_minimum():

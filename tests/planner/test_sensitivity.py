@@ -4,11 +4,14 @@ from __future__ import annotations
 
 import pytest
 
-from planner.plan import Instance, evaluate
+from planner.plan import Instance
 from planner.presets import load_preset, random_scenario
+from planner.samples import build_world
 from planner.scenario import parse_scenario
 from planner.search import Status, solve
 from planner.sensitivity import counterfactuals, sensitivity
+
+from .enumerator import enumerate_plans, run_plan
 
 
 @pytest.fixture(scope="module")
@@ -18,24 +21,41 @@ def mixed():
     return inst, solve(inst)
 
 
-def test_every_reduction_is_non_negative_and_equals_a_separate_solve(mixed):
+def relaxed(s, gid, t_max):
+    """A new document with one deadline changed, validated from scratch."""
+    doc = s.model_dump(mode="json")
+    next(x for x in doc["goals"] if x["id"] == gid)["t_max"] = t_max
+    return parse_scenario(doc)
+
+
+def test_every_reduction_is_non_negative_and_equals_the_enumerated_optimum(mixed):
+    """Each row against the exhaustive enumerator (tests/planner/enumerator.py)
+    on its relaxed scenario, on a bank built apart from the Instance: the
+    relaxed deadline is the document's t_max + relax_s, the row's cost is the
+    enumerated relaxed optimum, the reduction is computed from the two
+    enumerated optima (and is never negative), and ``plan_changed`` is whether
+    the base plan, run by the test simulator under the relaxed deadline, falls
+    short of the relaxed optimum."""
     inst, base = mixed
-    rep = sensitivity(inst, base, workers=2)
     s = inst.scenario
-    assert [r.goal for r in rep.rows] == [g.id for g in s.goals]
-    for row in rep.rows:
-        g = s.goal(row.goal)
-        assert row.relaxed_t_max == g.t_max + s.sensitivity.relax_s
+    doc = s.model_dump(mode="json")
+    world = build_world(s)
+    c_star = enumerate_plans(s, world).cost
+    rep = sensitivity(inst, base, workers=2)
+    assert [r.goal for r in rep.rows] == [g["id"] for g in doc["goals"]]
+    for row, g in zip(rep.rows, doc["goals"]):
+        t_relaxed = g["t_max"] + doc["sensitivity"]["relax_s"]
+        assert row.relaxed_t_max == t_relaxed
+        rs = relaxed(s, row.goal, t_relaxed)
+        ref = enumerate_plans(rs, world).cost
+        assert row.cost == pytest.approx(ref, rel=1e-9)
+        expected = (c_star - ref) / c_star * 100
+        assert expected > -1e-9  # common random numbers: relaxing never costs more
         assert row.reduction_pct >= 0.0
-        # an independent solve: a new document, a new world built from the same seed
-        doc = s.model_dump(mode="json")
-        next(x for x in doc["goals"] if x["id"] == row.goal)["t_max"] = row.relaxed_t_max
-        alone = solve(parse_scenario(doc))
-        assert row.cost == pytest.approx(alone.best.cost, rel=1e-12)
-        assert row.reduction_pct == pytest.approx((base.best.cost - alone.best.cost) / base.best.cost * 100)
-        still = evaluate(inst.with_scenario(parse_scenario(doc)), base.best.actions)
-        tied = still.feasible and still.cost <= alone.best.cost + 1e-9
-        assert row.plan_changed == (alone.best.actions != base.best.actions and not tied)
+        assert row.reduction_pct == pytest.approx(expected, abs=1e-7)
+        again = run_plan(rs, world, base.best.actions)
+        assert row.plan_changed == (not (again.feasible and again.cost <= ref * (1 + 1e-9)))
+    assert any(r.plan_changed for r in rep.rows) and not all(r.plan_changed for r in rep.rows)
 
 
 def test_parallel_and_serial_agree(mixed):
@@ -61,23 +81,42 @@ def test_relaxing_never_costs_more_on_random_instances():
 
 
 def test_counterfactual_for_each_skipped_goal(mixed):
+    """Against the enumerator and the test simulator: the goals explained are
+    those the enumerated optimum skips; each counterfactual costs the enumerated
+    optimum with that goal added to must_attempt, its plan (run by the
+    simulator under that constraint) is feasible, does the goal and costs that;
+    ``cost_change`` is against the enumerated optimum; ``drops`` are the goals
+    whose simulated success falls by half a percent or more from the base
+    plan, largest drop first, and ``dropped_goals`` those it no longer does."""
     inst, base = mixed
-    assert base.best.skipped
+    s = inst.scenario
+    world = build_world(s)
+    ref = enumerate_plans(s, world)
+    base_run = run_plan(s, world, ref.actions)
+    assert base_run.skipped  # g1 on this preset
     cfs = counterfactuals(inst, base, workers=1)
-    assert [c.goal for c in cfs] == base.best.skipped
+    assert [c.goal for c in cfs] == base_run.skipped
     for c in cfs:
+        doc = s.model_dump(mode="json")
+        doc["constraints"]["must_attempt"] = [c.goal]
+        forced = parse_scenario(doc)
+        opt = enumerate_plans(forced, world).cost
         assert c.status == Status.OPTIMAL.value
-        assert c.goal in c.plan.attempted
-        assert evaluate(inst, c.plan.actions).feasible
-        # the optimum is optimal: forcing a goal never costs less
-        assert c.cost_change >= -1e-9
-        s = inst.scenario
-        forced = parse_scenario({**s.model_dump(mode="json"),
-                                 "constraints": {"must_attempt": [c.goal], "must_skip": []}})
-        assert c.cost == pytest.approx(solve(forced).best.cost, rel=1e-12)
-        for d in c.drops:
-            assert d["after"] < d["before"]
-            assert d["after"] == c.plan.success[d["goal"]]
+        assert c.cost == pytest.approx(opt, rel=1e-9)
+        assert c.cost_change == pytest.approx(opt - ref.cost, rel=1e-9, abs=1e-9)
+        assert c.cost_change >= -1e-9  # forcing a goal never costs less
+        got = run_plan(forced, world, c.plan.actions)
+        assert got.feasible and c.goal in got.attempted
+        assert got.cost == pytest.approx(opt, rel=1e-9)
+        assert c.success == got.success[c.goal]
+        drops = sorted(((base_run.success[g] - got.success[g], g) for g in base_run.success
+                        if base_run.success[g] - got.success[g] >= 0.005),
+                       key=lambda d: (-d[0], d[1]))
+        assert [d["goal"] for d in c.drops] == [g for _, g in drops]
+        for d, (drop, g) in zip(c.drops, drops):
+            assert (d["before"], d["after"]) == (base_run.success[g], got.success[g])
+            assert d["drop"] == pytest.approx(drop)
+        assert c.dropped_goals == [g for g in base_run.attempted if g not in got.attempted]
         assert c.goal in c.reason
 
 
