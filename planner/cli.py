@@ -35,10 +35,10 @@ from typing import Any, Iterable, Optional, Sequence, TextIO
 
 import numpy as np
 
-from .plan import Evaluation, Instance, evaluate, is_close, parse_actions, task_plan
+from .plan import Evaluation, Instance, PlanDiff, compare, evaluate, is_close, parse_actions, task_plan
 from .presets import ASSIGNMENTS, load_preset, preset_names
 from .refine import KINDS, History, Revision, fmt_mmss, parse_command
-from .review import PlanDiff, Review, compare, diverse_plans, pairwise, review
+from .review import Review, diverse_plans, pairwise, review
 from .scenario import (
     Diversity,
     Problem,
@@ -676,14 +676,18 @@ PROMPT = "refine> "
 
 REFINE_HELP = """\
 Inputs (several separated by ';' make one revision, e.g. x2 g3; x3 g4 g6):
-  x1 GOAL TIME   increase goal's upper bound deadline: TIME in seconds (1500),
-                 m:ss (25:00), or +seconds / +m:ss added to the current deadline
-  x2 GOAL...     robot must complete the goal(s)
-  x3 GOAL...     robot can skip the goal(s): the person takes them over
-  x4 GOAL P      set goal's minimum probability of success, P from 0 to 1
+  x1 GOAL TIME   a later deadline: the goal's window closes at TIME, in seconds
+                 (1500), m:ss (25:00), or +seconds / +m:ss added to the current one
+  x2 GOAL...     the robot must attempt the goal(s)
+  x3 GOAL...     the robot skips the goal(s): the person takes them over
+  x4 GOAL P      minimum probability of success when the robot attempts the goal,
+                 P from 0 to 1 (add x2 GOAL to make it attempt it)
 Commands:
-  undo           back to the constraints before the last input (a new revision)
+  undo           back to the constraints before the last input or goto
+                 (a new revision)
+  goto N         a new revision with the constraints of revision N
   approve [K]    approve Plan K of the current revision (default 1) and finish
+  approve N K    approve Plan K of revision N and finish
   show           the full review of the current revision again
   history        the revisions so far
   help           this text
@@ -692,8 +696,14 @@ Commands:
 
 class RefineSession:
     """Reads one line at a time from ``stdin`` and writes the report to
-    ``text``; every input or undo is a new revision, planned again on the
-    same world samples."""
+    ``text``; every input, undo or goto is a new revision, planned again on
+    the same world samples (a revision with the constraints of one already
+    planned reuses its review: the same constraints on the same samples
+    give the same plans).
+
+    When ``stdin`` is the terminal (and so is stdout) lines are read with
+    the standard ``readline`` module: line editing and the session's
+    history with the arrow keys."""
 
     def __init__(self, inst: Instance, *, text: TextIO, stdin: Optional[TextIO],
                  workers: Optional[int] = None, time_limit: Optional[float] = None):
@@ -706,6 +716,13 @@ class RefineSession:
         self.insts: dict[int, Instance] = {}
         self.reviews: dict[int, Review] = {}
         self.echo = stdin is not None and not _isatty(stdin)
+        self.interactive = (stdin is not None and stdin is sys.stdin and _isatty(stdin)
+                            and _isatty(sys.stdout))
+        if self.interactive:
+            try:  # line editing and history for input(); not on every platform
+                import readline  # noqa: F401
+            except ImportError:
+                pass
 
     # -- output
 
@@ -714,8 +731,24 @@ class RefineSession:
         self.text.flush()
 
     def problems(self, e: ScenarioError) -> None:
-        self.say(*[f"  error: {p}" for p in _problems(e)],
+        # the messages of inputs and commands lead with what was typed; others
+        # (a scenario field made invalid) keep their path
+        own = ("input", "inputs", "undo", "goto", "approve")
+        self.say(*[f"  error: {p.message if p.path.split('[')[0] in own else p}"
+                   for p in e.problems] or [f"  error: {e}"],
                  "  nothing changed; type help for the inputs")
+
+    def read_line(self) -> str:
+        """The next line ('' at the end of input)."""
+        if self.interactive:
+            self.text.flush()
+            try:
+                return input(PROMPT) + "\n"
+            except EOFError:
+                return ""
+        self.text.write(PROMPT)
+        self.text.flush()
+        return self.stdin.readline() if self.stdin is not None else ""
 
     @property
     def current(self) -> Revision:
@@ -726,9 +759,14 @@ class RefineSession:
         return self.reviews[self.current.number]
 
     def plan(self, rev: Revision) -> Review:
+        for n, rv in self.reviews.items():
+            if self.history.revisions[n].scenario == rev.scenario:
+                self.insts[rev.number] = self.insts[n]
+                self.reviews[rev.number] = rv
+                return rv
         inst = self.inst0 if rev.number == 0 else self.inst0.with_scenario(rev.scenario)
-        self.insts[rev.number] = inst
         rv = run_review(inst, workers=self.workers, time_limit=self.time_limit)
+        self.insts[rev.number] = inst
         self.reviews[rev.number] = rv
         return rv
 
@@ -745,11 +783,10 @@ class RefineSession:
         self.say(self.current.describe())
         self.plan(self.current)
         self.show()
-        self.say("", "Type an input (x1..x4), undo, approve [K], show, history, help or quit.")
+        self.say("", "Type an input (x1..x4), undo, goto N, approve [K], show, history, "
+                     "help or quit.")
         while True:
-            self.text.write(PROMPT)
-            self.text.flush()
-            line = self.stdin.readline() if self.stdin is not None else ""
+            line = self.read_line()
             if not line:
                 self.say("", "end of input: no plan approved")
                 return None
@@ -769,30 +806,37 @@ class RefineSession:
                 self.show(full=True)
             elif word == "history":
                 self.say(*self.history_lines())
-            elif word == "undo":
-                self.step(None, line)
+            elif word in ("undo", "goto"):
+                self.step(word, words[1:])
             elif word == "approve":
                 done = self.approve(words[1:])
                 if done is not None:
                     return done
             elif word in KINDS or ";" in line:
-                self.step(line, line)
+                self.step("input", [line])
             else:
                 self.say(f"  unknown command {words[0]!r}: inputs are x1, x2, x3, x4; "
-                         "commands undo, approve [K], show, history, help, quit")
+                         "commands undo, goto N, approve [K], approve N K, show, history, "
+                         "help, quit")
 
-    def step(self, command: Optional[str], line: str) -> None:
-        """Apply one input line (or undo when ``command`` is None), re-plan,
-        and show what changed."""
+    def step(self, what: str, args: Sequence[str]) -> None:
+        """One change: ``input`` (args is the line), ``undo`` or ``goto``
+        (args are the words after it); a new revision, re-planned, and what
+        changed."""
         before = self.current
         try:
-            if command is None:
-                if line.split()[1:]:
+            if what == "undo":
+                if args:
                     self.say("  undo takes no arguments")
                     return
                 rev = self.history.undo()
+            elif what == "goto":
+                if len(args) != 1 or not args[0].isdigit():
+                    self.say(f"  goto takes one revision number, 0 to {before.number}")
+                    return
+                rev = self.history.goto(int(args[0]))
             else:
-                rev = self.history.add(parse_command(before.scenario, command))
+                rev = self.history.add(parse_command(before.scenario, args[0]))
         except ScenarioError as e:
             self.problems(e)
             return
@@ -815,22 +859,32 @@ class RefineSession:
         self.show()
 
     def approve(self, words: Sequence[str]) -> Optional[dict[str, Any]]:
-        rv = self.review
-        n = self.current.number
+        """``approve`` (Plan 1 of the current revision), ``approve K`` (Plan
+        K of the current revision) or ``approve N K`` (Plan K of revision N)."""
+        last = self.current.number
+        if len(words) > 2 or not all(w.isdigit() for w in words):
+            self.say("  approve takes one plan number (approve K), or a revision and a "
+                     "plan number (approve N K)")
+            return None
+        n = int(words[0]) if len(words) == 2 else last
+        if n > last:
+            self.say(f"  there is no revision {n}: the revisions are 0 to {last}")
+            return None
+        rv = self.reviews.get(n)
+        if rv is None:
+            self.say(f"  revision {n} was not planned: nothing to approve")
+            return None
         if rv.best is None or not rv.diverse:
             self.say(f"  revision {n} has no feasible plan: nothing to approve; "
                      "undo, or give another input")
             return None
-        if len(words) > 1 or (words and not words[0].isdigit()):
-            self.say(f"  approve takes one plan number, 1 to {len(rv.diverse)}")
-            return None
-        k = int(words[0]) if words else 1
+        k = int(words[-1]) if words else 1
         if not 1 <= k <= len(rv.diverse):
             self.say(f"  there is no Plan {k}: revision {n} shows Plan 1 to {len(rv.diverse)}")
             return None
         plan = rv.diverse[k - 1]
         inst = self.insts[n]
-        approved = dict(self.history.approve(plan.to_dict(), choice=k))
+        approved = dict(self.history.approve(plan.to_dict(), choice=k, revision=n))
         approved["task_plan"] = task_plan(inst, plan.actions)
         doc = self.history.to_dict()
         doc["approved"] = approved
