@@ -52,3 +52,74 @@ def test_planner_reads_no_environment_and_no_clock_outside_the_stopping_criteria
 def test_the_check_sees_the_planner():
     names = {p.name for p in modules()}
     assert {"scenario.py", "floor.py", "samples.py", "plan.py", "review.py"} <= names
+
+
+def module_name(path: Path) -> str:
+    parts = list(path.relative_to(PLANNER.parent).with_suffix("").parts)
+    if parts[-1] == "__init__":
+        parts.pop()
+    return ".".join(parts)
+
+
+def planner_imports(path: Path) -> set[str]:
+    """The planner modules a module imports, anywhere in it (inside functions
+    and under TYPE_CHECKING too: a circle there is a circle in the design)."""
+    name = module_name(path)
+    package = name if path.name == "__init__.py" else name.rsplit(".", 1)[0]
+    known = {module_name(p) for p in modules()}
+    out = set()
+    for node in ast.walk(ast.parse(path.read_text())):
+        targets = []
+        if isinstance(node, ast.ImportFrom):
+            if node.level:
+                base = package.split(".")
+                base = base[:len(base) - (node.level - 1)]
+                mod = ".".join(base + ([node.module] if node.module else []))
+            else:
+                mod = node.module or ""
+            targets.append(mod)
+            targets += [f"{mod}.{a.name}" for a in node.names]  # from .search import stop
+        elif isinstance(node, ast.Import):
+            targets += [a.name for a in node.names]
+        for t in targets:
+            if t in known and t != name:
+                out.add(t)
+    return out
+
+
+def circles(graph: dict[str, set[str]]) -> list[str]:
+    found = []
+    state: dict[str, int] = {}
+
+    def visit(node: str, stack: list[str]) -> None:
+        state[node] = 1
+        for nxt in sorted(graph.get(node, ())):
+            if state.get(nxt) == 1:
+                found.append(" -> ".join(stack[stack.index(nxt):] + [nxt]))
+            elif nxt not in state:
+                visit(nxt, stack + [nxt])
+        state[node] = 2
+
+    for name in sorted(graph):
+        if name not in state:
+            visit(name, [name])
+    return found
+
+
+def test_planner_imports_run_one_way():
+    """No circle of imports between planner modules (floor <- scenario, say,
+    never both ways): each shared piece has one home."""
+    graph = {module_name(p): planner_imports(p) for p in modules()}
+    # a package's __init__ may import its own submodules; that is not a circle
+    for name in graph:
+        graph[name] = {m for m in graph[name] if not m.startswith(name + ".")}
+    assert not circles(graph), circles(graph)
+
+
+def test_the_cycle_check_can_fail():
+    """The parts of the check above see what they must: relative imports
+    resolved, and a circle found in a graph that has one."""
+    assert "planner.plan" in planner_imports(PLANNER / "review.py")
+    assert "planner.search.stop" in planner_imports(PLANNER / "search" / "bnb.py")
+    assert circles({"a": {"b"}, "b": {"c"}, "c": {"a"}, "d": {"a"}}) == ["a -> b -> c -> a"]
+    assert circles({"a": {"b"}, "b": set()}) == []

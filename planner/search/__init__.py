@@ -238,7 +238,8 @@ def single_input_fixes(inst: Instance, kept: list[tuple[str, int]], best: dict[s
                     else:
                         hi = mid - 1
                 value = np.floor(lo / N * 100 + 1e-9) / 100
-                if value + 1e-9 < inst.min_success[k]:
+                # a minimum of 0 would let the robot attempt it and always be late: no fix
+                if 0.01 - 1e-9 <= value < inst.min_success[k] - 1e-9:
                     out.append({"inputs": [{"kind": "x4", "goal": gid, "min_success": float(value)}],
                                 "text": f"lower {gid}'s minimum to {value:.2f}"})
         if inst.must_attempt[k] and not inst.in_payload[k]:
