@@ -1,8 +1,12 @@
 """The scenario: one JSON document describing a workcell and a goal assignment.
 
-Pydantic models of exactly the shape in the planning model (section 1), with
-its defaults.  Every model is frozen; what-if variants are made with
+Pydantic models of the shape in ``docs/model.md`` (section 1), with its
+defaults and ranges.  Every model is frozen; what-if variants are made with
 ``model_copy(update=...)`` or :func:`replace_goal`, never by mutation.
+
+Every number has a range (the ``MIN_*``/``MAX_*`` constants below) within
+which all the planner's arithmetic stays finite; numbers are strict (no
+string, no ``true``), ids are printable and trimmed.
 
 Invalid input raises :class:`ScenarioError`, which carries one
 :class:`Problem` per problem, each naming the field path and the value, e.g.
@@ -11,23 +15,90 @@ Invalid input raises :class:`ScenarioError`, which carries one
 
 from __future__ import annotations
 
+import difflib
 import json
+import math
 from dataclasses import dataclass
+from decimal import Decimal
 from pathlib import Path
-from typing import Any, Optional
+from typing import Annotated, Any, Optional
 
 from pydantic import (
+    AfterValidator,
     BaseModel,
+    BeforeValidator,
     ConfigDict,
     Field,
+    Strict,
     ValidationError,
     model_validator,
 )
 from pydantic_core import PydanticCustomError
 
+from .floor import Grid
+
+# ---------------------------------------------------------------------------
+# Ranges (docs/model.md, section 1.2).  Together they keep every cost, time
+# and distance the planner computes finite (far from overflow).
+
 MAX_SAMPLES = 100_000
 MAX_CELLS = 1_000_000  # grid cells of a floor
 MAX_BANK_BYTES = 4 * 2**30  # the leg-time bank T and its lower bounds, in memory
+
+MAX_FLOOR_M = 100_000.0  # floor width and height: 100 km; coordinates lie within +-this
+MIN_CELL_M = 0.01  # 1 cm
+MAX_TIME_S = 1e7  # times and durations of a shift: 115 days
+MAX_RELAX_S = 1e6  # sensitivity.relax_s: 11.6 days
+MAX_DEADLINE_S = MAX_TIME_S + MAX_RELAX_S  # t_max: any t_max <= MAX_TIME_S can be relaxed
+MIN_SPEED_MPS = 1e-3  # 1 mm/s: v_min, and so the slowest cell (1/v <= 1000 s/m)
+MAX_SPEED_MPS = 100.0
+MAX_CAPACITY = 1_000
+MAX_WEIGHT = 1e6  # importance, A, B, human_coef, robot_coef, order/skip weights
+MAX_EFFORT = 1e9  # goals[].human_effort, cost units
+MAX_DIVERSITY = 1e12  # diversity.min_diversity
+MAX_BAND = 100.0  # diversity.band: 10,000 % above the optimum
+MAX_BAND_LIMIT = 100_000
+MAX_COUNT = 100  # diverse plans shown
+MAX_SEED = 2**53 - 1  # the largest integer every JSON reader keeps exact
+MAX_ID_CHARS = 100
+MAX_NAME_CHARS = 200
+
+
+def _whole_float_to_int(v: Any) -> Any:
+    # JSON Schema's "integer" includes 2.0: accept a whole float, never a
+    # string or a bool (those stay as they are and fail the strict check)
+    if isinstance(v, float) and v.is_integer() and abs(v) <= MAX_SEED:
+        return int(v)
+    return v
+
+
+def _check_id(v: str) -> str:
+    if not v.strip():
+        raise ValueError(f"must not be blank (got {v!r})")
+    if v != v.strip():
+        raise ValueError(f"must not start or end with whitespace (got {v!r})")
+    if not v.isprintable():
+        raise ValueError(f"must be printable, without tabs, newlines or control characters (got {v!r})")
+    return v
+
+
+def _check_name(v: str) -> str:
+    v = v.strip()
+    if not v.isprintable():
+        raise ValueError(f"must be printable, without tabs, newlines or control characters (got {v!r})")
+    return v
+
+
+Num = Annotated[float, Strict()]  # an int or a float; not a string, not a bool
+Int = Annotated[int, Strict(), BeforeValidator(_whole_float_to_int)]
+Id = Annotated[str, Strict(), Field(min_length=1, max_length=MAX_ID_CHARS), AfterValidator(_check_id)]
+Ref = Annotated[str, Strict()]  # an id of something else (checked against the ids)
+Name = Annotated[str, Strict(), Field(max_length=MAX_NAME_CHARS), AfterValidator(_check_name)]
+
+_X = dict(ge=-MAX_FLOOR_M, le=MAX_FLOOR_M)  # a coordinate (on the floor: cross-field rule)
+_TIME = dict(ge=0, le=MAX_TIME_S)
+_WEIGHT = dict(ge=0, le=MAX_WEIGHT)
+_SHARE = dict(ge=0, le=1)
 
 
 class _Model(BaseModel):
@@ -35,10 +106,14 @@ class _Model(BaseModel):
 
 
 class Rect(_Model):
-    x0: float
-    y0: float
-    x1: float
-    y1: float
+    """An axis-aligned rectangle on the floor, in metres: x grows east from
+    the west wall (x = 0), y grows north from the south wall (y = 0).  It
+    covers the cells whose centres lie inside it, edges included."""
+
+    x0: Num = Field(description="west edge, metres (x0 <= x1)", **_X)
+    y0: Num = Field(description="south edge, metres (y0 <= y1)", **_X)
+    x1: Num = Field(description="east edge, metres", **_X)
+    y1: Num = Field(description="north edge, metres", **_X)
 
     @model_validator(mode="after")
     def _ordered(self) -> "Rect":
@@ -50,99 +125,203 @@ class Rect(_Model):
 
 
 class Floor(_Model):
-    width_m: float = Field(100.0, gt=0)
-    height_m: float = Field(100.0, gt=0)
-    cell_m: float = Field(5.0, gt=0)
-    obstacles: tuple[Rect, ...] = ()
+    """The floor: a width_m x height_m rectangle of square cells of side
+    cell_m.  The robot moves between neighbouring cells (8-connected, no
+    corner cutting past a blocked cell) along shortest paths."""
+
+    width_m: Num = Field(100.0, gt=0, le=MAX_FLOOR_M,
+                         description="east-west size of the floor, metres; a whole multiple of cell_m")
+    height_m: Num = Field(100.0, gt=0, le=MAX_FLOOR_M,
+                          description="north-south size of the floor, metres; a whole multiple of cell_m")
+    cell_m: Num = Field(5.0, ge=MIN_CELL_M, le=MAX_FLOOR_M,
+                        description=f"side of one square grid cell, metres; a floor has at most "
+                                    f"{MAX_CELLS:,} cells")
+    obstacles: tuple[Rect, ...] = Field(
+        (), description="rectangles the robot cannot enter: every cell whose centre lies in one "
+                        "is blocked; each lies on the floor and covers at least one cell centre")
 
 
 class Zone(Rect):
-    id: str = Field(min_length=1)
-    v_avg: float
-    v_maxdelay: float = Field(ge=0)
-    p_congested: float = Field(1.0, ge=0, le=1)
+    """A congestion zone: a rectangle whose cells slow the robot down in the
+    world samples in which the zone is congested."""
+
+    id: Id = Field(description="unique id of the zone")
+    v_avg: Num = Field(gt=0, le=MAX_SPEED_MPS,
+                       description="mean robot speed in a congested cell of the zone, m/s "
+                                   "(0 < v_avg <= robot.v_max)")
+    v_maxdelay: Num = Field(ge=0, le=MAX_SPEED_MPS,
+                            description="2 sigma of the speed drop in a congested cell, m/s: the "
+                                        "drop is d ~ Normal(v_max - v_avg, v_maxdelay / 2) and the "
+                                        "cell's speed clip(v_max - d, v_min, v_max), drawn per cell "
+                                        "and world sample")
+    p_congested: Num = Field(1.0, **_SHARE,
+                             description="share of the world samples (0..1) in which the zone is "
+                                         "congested; in the others its cells run at robot.v_max")
 
 
 class Location(_Model):
-    id: str = Field(min_length=1)
-    name: str = ""
-    x: float
-    y: float
+    """A place on the floor (a shelf, a station, a machine).  It lies in the
+    cell that contains its point, which must be free and reachable from the
+    robot's start."""
+
+    id: Id = Field(description="unique id of the location")
+    name: Name = Field("", description="label shown to people (optional)")
+    x: Num = Field(description="metres east of the west wall: 0 <= x < floor.width_m", **_X)
+    y: Num = Field(description="metres north of the south wall: 0 <= y < floor.height_m", **_X)
 
 
 class Robot(_Model):
-    start: str
-    v_max: float = Field(1.3, gt=0)
-    capacity: int = Field(2, ge=1)
-    pick_s: float = Field(10.0, ge=0)
-    place_s: float = Field(10.0, ge=0)
-    start_time: float = 0.0
-    payload: tuple[str, ...] = ()
+    """The mobile robot: where and when it starts, how fast it drives and
+    how much it carries."""
+
+    start: Ref = Field(description="id of the location where the robot stands at start_time")
+    v_max: Num = Field(1.3, ge=MIN_SPEED_MPS, le=MAX_SPEED_MPS,
+                       description="free-flow speed, m/s: the speed in every cell that is not "
+                                   "congested")
+    capacity: Int = Field(2, ge=1, le=MAX_CAPACITY, description="most items carried at once")
+    pick_s: Num = Field(10.0, **_TIME, description="seconds to pick up an item once it is available")
+    place_s: Num = Field(10.0, **_TIME, description="seconds to put an item down at its destination")
+    start_time: Num = Field(0.0, **_TIME,
+                            description="seconds from the start of the shift at which the robot "
+                                        "sets off")
+    payload: tuple[Ref, ...] = Field(
+        (), description="ids of the items already on the robot at start_time; each has a goal, "
+                        "and the plan delivers it")
 
 
 class Item(_Model):
-    id: str = Field(min_length=1)
-    name: str = ""
-    location: str
-    available_at: float = 0.0
+    """An item to be fetched: where it waits and from when."""
+
+    id: Id = Field(description="unique id of the item")
+    name: Name = Field("", description="label shown to people (optional)")
+    location: Ref = Field(description="id of the location where the item waits")
+    available_at: Num = Field(0.0, **_TIME,
+                              description="seconds from the start of the shift from which the "
+                                          "item can be picked (the robot waits for it)")
 
 
 class Goal(_Model):
-    id: str = Field(min_length=1)
-    item: str
-    destination: str
-    t_min: float
-    t_max: float
-    importance: float = Field(1.0, ge=0)
-    human_effort: Optional[float] = Field(None, ge=0)
-    min_success: Optional[float] = Field(None, ge=0, le=1)
+    """A delivery: bring an item to a destination within a time window.  The
+    robot attempts it, or skips it and the person does it."""
+
+    id: Id = Field(description="unique id of the goal")
+    item: Ref = Field(description="id of the item to deliver (one goal per item)")
+    destination: Ref = Field(description="id of the location to deliver it to")
+    t_min: Num = Field(**_TIME,
+                       description="seconds from the start of the shift at which the window "
+                                   "opens: the robot does not put the item down earlier (it waits)")
+    t_max: Num = Field(ge=0, le=MAX_DEADLINE_S,
+                       description="deadline, seconds from the start of the shift: the goal "
+                                   "succeeds in a world sample when its item is put down at or "
+                                   f"before t_max (the range leaves room for a deadline of "
+                                   f"{MAX_TIME_S:,.0f} s relaxed by sensitivity.relax_s)")
+    importance: Num = Field(1.0, **_WEIGHT,
+                            description="weight I(g) of the goal in both terms of the cost "
+                                        "(dimensionless; 1 is normal)")
+    human_effort: Optional[Num] = Field(
+        None, ge=0, le=MAX_EFFORT,
+        description="the person's effort e_h(g) for this goal, in cost units; replaces "
+                    "cost.human_coef * d_h(g)^2 when given (null: computed from the distance)")
+    min_success: Optional[Num] = Field(
+        None, **_SHARE,
+        description="least success share P(g) (0..1) of the goal when the robot attempts it "
+                    "(null: cost.min_success)")
 
 
 class Constraints(_Model):
-    must_attempt: tuple[str, ...] = ()
-    must_skip: tuple[str, ...] = ()
+    """The operator's decisions: goals the robot must do, goals the person
+    takes over."""
+
+    must_attempt: tuple[Ref, ...] = Field(
+        (), description="ids of the goals the robot must deliver (the paper's input x2)")
+    must_skip: tuple[Ref, ...] = Field(
+        (), description="ids of the goals the robot skips and the person takes over (the "
+                        "paper's input x3)")
 
 
 class Cost(_Model):
-    A: float = Field(1.0, ge=0)
-    B: float = Field(0.1, ge=0)
-    human_coef: float = Field(0.01, ge=0)
-    robot_coef: float = Field(1.0, ge=0)
-    min_success: float = Field(0.1, ge=0, le=1)
+    """The cost of a plan, in cost units (effort units):
+    Cost = A * sum over goals I(g) e_h(g) (1 - P(g)) + B * sum over attempted
+    goals I(g) e_r(g), with e_h(g) = human_coef * d_h(g)^2 and
+    e_r(g) = robot_coef * d_r(g)."""
+
+    A: Num = Field(1.0, **_WEIGHT,
+                   description="weight of the person's effort in the cost (dimensionless)")
+    B: Num = Field(0.1, **_WEIGHT,
+                   description="weight of the robot's effort in the cost (dimensionless)")
+    human_coef: Num = Field(0.01, **_WEIGHT,
+                            description="cost units per square metre of the person's walking "
+                                        "distance: e_h(g) = human_coef * d_h(g)^2, d_h(g) the "
+                                        "round trip destination -> item -> destination in metres")
+    robot_coef: Num = Field(1.0, **_WEIGHT,
+                            description="cost units per metre the robot drives for a goal: "
+                                        "e_r(g) = robot_coef * d_r(g), d_r(g) the moves right "
+                                        "before the goal's pick and its place, in metres")
+    min_success: Num = Field(0.1, **_SHARE,
+                             description="least success share P(g) (0..1) of an attempted goal "
+                                         "that sets none of its own")
 
 
 class Simulation(_Model):
-    samples: int = Field(1000, ge=1, le=MAX_SAMPLES)
-    seed: int = Field(0, ge=0)
-    v_min: float = Field(0.1, gt=0)
+    """The world samples: N possible shifts drawn from the congestion model.
+    Every plan is evaluated on the same samples."""
+
+    samples: Int = Field(1000, ge=1, le=MAX_SAMPLES, description="number N of world samples")
+    seed: Int = Field(0, ge=0, le=MAX_SEED,
+                      description="seed of the random numbers: the same seed gives the same "
+                                  "samples (at most 2^53 - 1, which every JSON reader keeps exact)")
+    v_min: Num = Field(0.1, ge=MIN_SPEED_MPS, le=MAX_SPEED_MPS,
+                       description="lowest speed of a congested cell, m/s (at most robot.v_max)")
 
 
 class Diversity(_Model):
-    band: float = Field(0.25, ge=0)
-    band_limit: int = Field(1000, ge=1)
-    count: int = Field(3, ge=1)
-    order_weight: float = Field(1.0, ge=0)
-    skip_weight: float = Field(1.0, ge=0)
-    min_diversity: float = Field(1.0, ge=0)
+    """The near-optimal band and the diverse plans shown to the operator."""
+
+    band: Num = Field(0.25, ge=0, le=MAX_BAND,
+                      description="share above the optimal cost (0.25 = 25 %) within which plans "
+                                  "are kept as near-optimal")
+    band_limit: Int = Field(1000, ge=1, le=MAX_BAND_LIMIT,
+                            description="most plans kept in the band (the cheapest), one per "
+                                        "attempted order")
+    count: Int = Field(3, ge=1, le=MAX_COUNT, description="most diverse plans shown, the optimum first")
+    order_weight: Num = Field(1.0, **_WEIGHT,
+                              description="weight w1 of the order distance D1: over the goals "
+                                          "attempted in both plans, the sum of the differences "
+                                          "of their positions")
+    skip_weight: Num = Field(1.0, **_WEIGHT,
+                             description="weight w2 of the skip distance D2: the number of goals "
+                                         "skipped in one plan but not the other")
+    min_diversity: Num = Field(1.0, ge=0, le=MAX_DIVERSITY,
+                               description="least diversity D = w1 D1 + w2 D2 from the plans "
+                                           "already chosen for another plan to be shown")
 
 
 class Sensitivity(_Model):
-    relax_s: float = Field(300.0, gt=0)
+    """The sensitivity analysis: how much the optimal cost falls when one
+    goal's deadline is relaxed."""
+
+    relax_s: Num = Field(300.0, gt=0, le=MAX_RELAX_S,
+                         description="seconds added to one goal's t_max at a time")
 
 
 class Scenario(_Model):
-    name: str = "scenario"
-    floor: Floor = Floor()
-    zones: tuple[Zone, ...] = ()
-    locations: tuple[Location, ...] = Field(min_length=1)
-    robot: Robot
-    items: tuple[Item, ...]
-    goals: tuple[Goal, ...]
-    constraints: Constraints = Constraints()
-    cost: Cost = Cost()
-    simulation: Simulation = Simulation()
-    diversity: Diversity = Diversity()
-    sensitivity: Sensitivity = Sensitivity()
+    """A workcell (floor, congestion zones, locations, robot, items), a goal
+    assignment and the planner's settings.  Units: seconds, metres, m/s; times
+    are measured from the start of the shift."""
+
+    name: Name = Field("scenario", description="label of the scenario")
+    floor: Floor = Field(Floor(), description="the floor, its grid and its obstacles")
+    zones: tuple[Zone, ...] = Field(
+        (), description="congestion zones; where they overlap the lowest speed counts")
+    locations: tuple[Location, ...] = Field(min_length=1, description="the places on the floor")
+    robot: Robot = Field(description="the robot")
+    items: tuple[Item, ...] = Field(min_length=1, description="the items to fetch")
+    goals: tuple[Goal, ...] = Field(min_length=1, description="the goal assignment: the deliveries")
+    constraints: Constraints = Field(Constraints(), description="the operator's decisions")
+    cost: Cost = Field(Cost(), description="the cost of a plan")
+    simulation: Simulation = Field(Simulation(), description="the world samples")
+    diversity: Diversity = Field(Diversity(), description="the near-optimal band and diverse plans")
+    sensitivity: Sensitivity = Field(Sensitivity(), description="the sensitivity analysis")
 
     @model_validator(mode="after")
     def _consistent(self) -> "Scenario":
@@ -192,9 +371,27 @@ class ScenarioError(ValueError):
 
 
 def _num(v: Any) -> str:
-    if isinstance(v, float) and v.is_integer():
-        return str(int(v))
+    """A number as people write it: 300, 0.1, 1e+308."""
+    if isinstance(v, bool):
+        return json.dumps(v)
+    if isinstance(v, int):
+        if abs(v) < 10**16:
+            return str(v)
+        mant, exp = format(Decimal(v), ".6e").split("e")
+        return f"{mant.rstrip('0').rstrip('.')}e{exp}"
+    if isinstance(v, float):
+        if v.is_integer() and abs(v) < 1e16:
+            return str(int(v))
+        return repr(v)
     return str(v)
+
+
+def _shown(v: Any) -> str:
+    if isinstance(v, int) and not isinstance(v, bool):
+        return _num(v)
+    if isinstance(v, float) and math.isfinite(v):
+        return _num(v)
+    return json.dumps(v, default=str)
 
 
 def format_loc(loc: tuple[Any, ...]) -> str:
@@ -207,22 +404,98 @@ def format_loc(loc: tuple[Any, ...]) -> str:
     return out
 
 
+_SINGULAR = {"goals": "goal", "items": "item", "locations": "location"}
+
+_TYPE_MESSAGES = {
+    "float_type": "must be a number",
+    "float_parsing": "must be a number",
+    "int_type": "must be a whole number",
+    "int_parsing": "must be a whole number",
+    "int_from_float": "must be a whole number",
+    "string_type": "must be a string",
+    "finite_number": "must be a finite number",
+    "tuple_type": "must be a list",
+    "list_type": "must be a list",
+    "model_type": "must be an object",
+    "model_attributes_type": "must be an object",
+    "dict_type": "must be an object",
+    "missing": "is required",
+}
+
+
+def _field_names_at(loc: tuple[Any, ...]) -> list[str]:
+    """The field names of the model that holds the last part of ``loc``."""
+    model: Any = Scenario
+    for part in loc[:-1]:
+        if isinstance(part, int):
+            continue
+        fields = getattr(model, "model_fields", None)
+        if fields is None or part not in fields:
+            return []
+        model = _inner_model(fields[part].annotation)
+    return list(getattr(model, "model_fields", {}))
+
+
+def _inner_model(ann: Any) -> Any:
+    """Rect of tuple[Rect, ...], Floor of Floor; None for a plain value."""
+    if isinstance(ann, type) and issubclass(ann, BaseModel):
+        return ann
+    for a in getattr(ann, "__args__", ()):
+        if isinstance(a, type) and issubclass(a, BaseModel):
+            return a
+    return None
+
+
+def _message(e: Any) -> str:
+    t, loc, ctx = e["type"], e["loc"], e.get("ctx") or {}
+    if t == "extra_forbidden":
+        names = _field_names_at(loc)
+        near = difflib.get_close_matches(str(loc[-1]), names, n=1)
+        if near:
+            return f"unknown field; did you mean {near[0]!r}?"
+        return "unknown field; the fields here are " + ", ".join(names) if names else "unknown field"
+    if t == "too_short" and len(loc) == 1 and loc[0] in _SINGULAR:
+        return f"at least one {_SINGULAR[loc[0]]} is needed"
+    if t == "value_error":
+        msg = e["msg"]
+        return msg[len("Value error, "):] if msg.startswith("Value error, ") else msg
+    bounds = {"greater_than_equal": ("at least", "ge"), "greater_than": ("above", "gt"),
+              "less_than_equal": ("at most", "le"), "less_than": ("below", "lt")}
+    if t in bounds:
+        words, key = bounds[t]
+        msg = f"out of range: must be {words} {_num(ctx[key])}"
+    elif t == "string_too_short" and ctx.get("min_length") == 1:
+        msg = "must not be empty"
+    elif t == "string_too_long":
+        msg = f"too long: at most {ctx['max_length']} characters"
+    elif t in _TYPE_MESSAGES:
+        msg = _TYPE_MESSAGES[t]
+    else:
+        msg = e["msg"]
+    inp = e.get("input")
+    if t != "missing" and not isinstance(inp, (dict, list, tuple)):
+        msg = f"{msg} (got {_shown(inp)})"
+    return msg
+
+
+def _errors(err: ValidationError) -> list[Any]:
+    """The errors, without a list's "too short" that only counts the entries
+    that failed themselves (pydantic counts the valid ones)."""
+    errors = err.errors()
+    return [e for e in errors
+            if not (e["type"] == "too_short" and e.get("input")
+                    and any(len(o["loc"]) > len(e["loc"]) and o["loc"][:len(e["loc"])] == e["loc"]
+                            for o in errors))]
+
+
 def _problems_from_validation_error(err: ValidationError) -> list[Problem]:
     problems: list[Problem] = []
-    for e in err.errors():
+    for e in _errors(err):
         if e["type"] == "scenario_invalid":
             for path, msg in e["ctx"]["problems"]:
                 problems.append(Problem(path, msg))
             continue
-        path = format_loc(e["loc"])
-        msg = e["msg"]
-        if msg.startswith("Value error, "):
-            msg = msg[len("Value error, "):]
-        if e["type"] not in ("missing", "value_error") or "input" not in e:
-            inp = e.get("input")
-            if e["type"] != "missing" and not isinstance(inp, (dict, list)):
-                msg = f"{msg} (got {json.dumps(inp, default=str)})"
-        problems.append(Problem(path, msg))
+        problems.append(Problem(format_loc(e["loc"]), _message(e)))
     return problems
 
 
@@ -230,8 +503,8 @@ def parse_scenario(data: Any) -> Scenario:
     """Validate a decoded JSON document; raise ScenarioError on problems.
 
     When fields are invalid, the cross-field rules are still checked on a
-    copy in which each invalid field that has a default is left out, so one
-    pass reports the problems of both kinds."""
+    copy in which each invalid field that has a default (and each unknown
+    field) is left out, so one pass reports the problems of both kinds."""
     try:
         return Scenario.model_validate(data)
     except ValidationError as err:
@@ -245,7 +518,7 @@ def _cross_field_despite(data: Any, err: ValidationError) -> list[Problem]:
     if not isinstance(data, dict) or any(e["type"] == "scenario_invalid" for e in err.errors()):
         return []
     doc = json.loads(json.dumps(data, default=str))
-    for e in err.errors():
+    for e in _errors(err):
         loc = e["loc"]
         if not loc or not _drop_if_defaulted(doc, loc):
             return []  # a required field is invalid: the rules that span it cannot be checked
@@ -271,8 +544,13 @@ def _drop_if_defaulted(doc: Any, loc: tuple[Any, ...]) -> bool:
             node = node[part]
             continue
         fields = getattr(model, "model_fields", None)
-        if fields is None or part not in fields or not isinstance(node, dict):
+        if fields is None or not isinstance(node, dict):
             return False
+        if part not in fields:  # an unknown field: leaving it out is always safe
+            if not last:
+                return False
+            node.pop(part, None)
+            return True
         info = fields[part]
         if last:
             if info.is_required():
@@ -280,9 +558,7 @@ def _drop_if_defaulted(doc: Any, loc: tuple[Any, ...]) -> bool:
             node.pop(part, None)
             return True
         node = node.get(part)
-        ann = info.annotation
-        args = getattr(ann, "__args__", ())
-        model = args[0] if args and isinstance(args[0], type) else ann
+        model = _inner_model(info.annotation)
     return False
 
 
@@ -298,6 +574,8 @@ def load_scenario(path: str | Path) -> Scenario:
         data = json.loads(text)
     except json.JSONDecodeError as e:
         raise ScenarioError([Problem("", f"{p}: not valid JSON: {e.msg} at line {e.lineno} column {e.colno}")]) from None
+    except ValueError as e:  # an integer of more than 4300 digits
+        raise ScenarioError([Problem("", f"{p}: not valid JSON: {e}")]) from None
     return parse_scenario(data)
 
 
@@ -309,14 +587,21 @@ def scenario_schema() -> dict[str, Any]:
 # Cross-field checks
 
 
+def visited_locations(s: Scenario) -> set[str]:
+    """The locations a plan can visit: the start, the items' and the goals'
+    destinations (the ones the world's leg-time bank covers)."""
+    return {s.robot.start} | {it.location for it in s.items} | {g.destination for g in s.goals}
+
+
 def check(s: Scenario) -> list[Problem]:
     """Every rule that spans fields; an empty list means valid."""
     out: list[Problem] = []
     f = s.floor
+    size = f"{_num(f.width_m)} x {_num(f.height_m)} m"
 
     for name, v in (("width_m", f.width_m), ("height_m", f.height_m)):
-        k = v / f.cell_m
-        if abs(k - round(k)) > 1e-9 or round(k) < 1:
+        k = v / f.cell_m  # finite: both are in range, cell_m > 0
+        if not (math.isfinite(k) and k >= 0.5 and abs(k - round(k)) <= 1e-9 * max(1.0, k)):
             out.append(Problem(f"floor.{name}",
                                f"{_num(v)} is not a whole multiple of cell_m {_num(f.cell_m)}"))
     grid_ok = not out
@@ -324,14 +609,15 @@ def check(s: Scenario) -> list[Problem]:
         cells = round(f.width_m / f.cell_m) * round(f.height_m / f.cell_m)
         if cells > MAX_CELLS:
             out.append(Problem("floor.cell_m",
-                               f"{_num(f.cell_m)} makes {cells:,} cells; at most {MAX_CELLS:,} "
-                               "are supported (use larger cells)"))
+                               f"{_num(f.cell_m)} makes {cells:,} cells of the {size} floor; at "
+                               f"most {MAX_CELLS:,} are supported (use larger cells)"))
             grid_ok = False
-    bank = 2 * 8 * len(s.locations) ** 2 * s.simulation.samples
+    n_loc = len(visited_locations(s) & {l.id for l in s.locations})
+    bank = 2 * 8 * n_loc ** 2 * s.simulation.samples
     if bank > MAX_BANK_BYTES:
         out.append(Problem("simulation.samples",
-                           f"{s.simulation.samples} samples of {len(s.locations)} locations need "
-                           f"{bank / 2**30:.1f} GiB of leg times; at most "
+                           f"{s.simulation.samples} samples of the {n_loc} locations a plan can "
+                           f"visit need {bank / 2**30:.1f} GiB of leg times; at most "
                            f"{MAX_BANK_BYTES / 2**30:.0f} GiB are supported"))
 
     def dupes(kind: str, ids: list[str]) -> set[str]:
@@ -350,10 +636,10 @@ def check(s: Scenario) -> list[Problem]:
     for i, z in enumerate(s.zones):
         if not (0 < z.v_avg <= s.robot.v_max):
             out.append(Problem(f"zones[{i}].v_avg",
-                               f"{_num(z.v_avg)} is outside (0, v_max {_num(s.robot.v_max)}]"))
+                               f"{_num(z.v_avg)} is outside (0, robot.v_max {_num(s.robot.v_max)}]"))
     if s.simulation.v_min > s.robot.v_max:
         out.append(Problem("simulation.v_min",
-                           f"{_num(s.simulation.v_min)} is above v_max {_num(s.robot.v_max)}"))
+                           f"{_num(s.simulation.v_min)} is above robot.v_max {_num(s.robot.v_max)}"))
 
     if s.robot.start not in loc_ids:
         out.append(Problem("robot.start", f"unknown location {s.robot.start!r}"))
@@ -407,16 +693,28 @@ def check(s: Scenario) -> list[Problem]:
             out.append(Problem(f"constraints.must_skip[{i}]",
                                f"goal {gid!r}: its item {g.item!r} is already on the robot and must be delivered"))
 
-    if grid_ok:
-        from .floor import Grid  # local import: floor depends on this module
+    rects = [(f"floor.obstacles[{i}]", r) for i, r in enumerate(f.obstacles)]
+    rects += [(f"zones[{i}]", z) for i, z in enumerate(s.zones)]
+    for path, r in rects:
+        where = f"({_num(r.x0)}, {_num(r.y0)})-({_num(r.x1)}, {_num(r.y1)})"
+        if r.x0 > f.width_m or r.y0 > f.height_m or r.x1 < 0 or r.y1 < 0:
+            out.append(Problem(path, f"{where} lies wholly off the floor {size}: it covers nothing"))
+        else:
+            past = [f"{k} {_num(v)} < 0" for k, v in (("x0", r.x0), ("y0", r.y0)) if v < 0]
+            past += [f"{k} {_num(v)} > {dim} {_num(lim)}"
+                     for k, v, dim, lim in (("x1", r.x1, "width_m", f.width_m),
+                                            ("y1", r.y1, "height_m", f.height_m)) if v > lim]
+            if past:
+                out.append(Problem(path, f"{where} reaches past the floor {size} "
+                                         f"({', '.join(past)})"))
 
+    if grid_ok:
         grid = Grid(f)
         cells = {}
         for i, loc in enumerate(s.locations):
             if not (0 <= loc.x < f.width_m and 0 <= loc.y < f.height_m):
                 out.append(Problem(f"locations[{i}]",
-                                   f"({_num(loc.x)}, {_num(loc.y)}) is off the floor "
-                                   f"{_num(f.width_m)} x {_num(f.height_m)} m"))
+                                   f"({_num(loc.x)}, {_num(loc.y)}) is off the floor {size}"))
                 continue
             cell = grid.cell_of(loc.x, loc.y)
             if grid.blocked[cell]:
