@@ -8,7 +8,7 @@ from typing import Any, Optional, Sequence
 
 from .plan import Evaluation, Instance, PlanDiff, compare, task_plan
 from .scenario import Diversity, Scenario
-from .search import Callbacks, PhaseCallbacks, SolveResult, StoppingCriterion, solve
+from .search import Callbacks, SolveResult, StoppingCriterion, solve
 from .search.stop import Clock
 from .sensitivity import (
     counterfactuals_from,
@@ -127,14 +127,14 @@ def review(problem: Instance | Scenario, *, workers: Optional[int] = None,
     """Optimum and band, diverse plans, the deadline sensitivity table and why
     each skipped goal was skipped; the re-solves run in ``workers`` processes,
     each seeded with the plans known to be feasible in it.  Progress goes to
-    ``callbacks`` with its phase (search, explain, sensitivity, skipped).
+    ``callbacks`` with its phase (search, band, explain, sensitivity,
+    counterfactuals).
     When ``stop`` fires (a cancel), every solve returns its best plan so far
     and the review is made of what was found, with each part's status."""
     clock = Clock()
     inst = problem if isinstance(problem, Instance) else Instance.build(problem)
     div = inst.scenario.diversity
-    result = solve(inst, time_limit=time_limit, stop=stop, collect_band=True,
-                   callbacks=PhaseCallbacks(callbacks, "search", clock=clock) if callbacks else None)
+    result = solve(inst, time_limit=time_limit, stop=stop, collect_band=True, callbacks=callbacks)
     diverse = diverse_plans(result, div)
     rt = relax_tasks(inst, result) if with_sensitivity and result.best is not None else []
     qt = require_tasks(inst, result) if with_skipped else []

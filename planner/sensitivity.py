@@ -123,7 +123,7 @@ def close_pool() -> None:
     _POOL.close()
 
 
-PHASES = {"relax": "sensitivity", "require": "skipped"}
+PHASES = {"relax": "sensitivity", "require": "counterfactuals"}
 
 
 def run_tasks(inst: Instance, tasks: Sequence[tuple], *, workers: Optional[int] = None,

@@ -242,10 +242,13 @@ class BranchAndBound:
         def progress() -> Progress:
             lb = open_heap[0][0] if open_heap else best_cost
             lb = min(lb, best_cost)
+            # the optimum is proven and the search goes on only for the band
+            band_phase = bandrec is not None and open_heap and np.isfinite(best_cost) \
+                and lb >= best_cost - 1e-9 * max(1.0, abs(best_cost))
             return Progress(nodes=nodes, elapsed_s=clock.elapsed(),
                             incumbent=None if not np.isfinite(best_cost) else float(best_cost),
                             lower_bound=float(lb if np.isfinite(lb) else (root_bound or 0.0)),
-                            open_nodes=len(open_heap))
+                            open_nodes=len(open_heap), phase="band" if band_phase else "search")
 
         def offer(node: _Node) -> None:
             nonlocal best_cost, best_node, first_inc_s

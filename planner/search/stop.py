@@ -32,9 +32,11 @@ class Progress:
     incumbent: Optional[float]  # cost of the best plan so far (None: none yet)
     lower_bound: float
     open_nodes: int
-    # what is being solved: "search" (the scenario itself), "explain" (why no
-    # plan exists), "sensitivity" (relaxed deadlines), "skipped" (why goals
-    # are skipped); during a review's re-solves, how many of them are done
+    # what is being solved: "search" (the scenario itself), "band" (its
+    # optimum is proven, the near-optimal band is still being filled),
+    # "explain" (why no plan exists), "sensitivity" (relaxed deadlines),
+    # "counterfactuals" (why goals are skipped); during a review's
+    # re-solves, how many of them are done
     phase: str = "search"
     tasks_done: int = 0
     tasks_total: int = 0
@@ -139,7 +141,7 @@ class PhaseCallbacks(Callbacks):
             self.inner.on_progress(self.relabel(progress))
 
     def on_incumbent(self, cost: float, progress: Progress) -> None:
-        if self.inner is not None and self.phase == "search":
+        if self.inner is not None and self.phase in ("search", "band"):
             self.inner.on_incumbent(cost, self.relabel(progress))
 
 

@@ -118,8 +118,8 @@ def test_progress_during_a_review_names_the_resolve_phases():
     review(Instance.build(load_preset("case-mixed")), workers=1,
            callbacks=FunctionCallbacks(lambda p: seen.append(p)))
     phases = {p.phase for p in seen}
-    assert {"search", "sensitivity", "skipped"} <= phases
-    last = [p for p in seen if p.phase != "search"][-1]
+    assert {"search", "sensitivity", "counterfactuals"} <= phases
+    last = [p for p in seen if p.phase not in ("search", "band")][-1]
     assert last.tasks_done == last.tasks_total > 0
     assert all(b.elapsed_s >= a.elapsed_s - 1e-9 for a, b in zip(seen, seen[1:]))
 
