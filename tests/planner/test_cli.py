@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import io
 import json
+import os
 import shutil
 import subprocess
 import sys
@@ -15,11 +16,15 @@ import numpy as np
 import pytest
 
 from planner import cli
+from planner import presets as presets_package
 from planner.cli import ProgressBar, fmt_mmss, main
-from planner.plan import Instance, evaluate, parse_actions
+from planner.plan import Instance
 from planner.presets import ASSIGNMENTS, load_preset, preset_document, preset_names
+from planner.samples import build_world
 from planner.scenario import parse_scenario, revalidate
 from planner.search import Progress
+
+from .enumerator import enumerate_plans, run_plan
 
 PRESET = "case-mixed"
 FAST = ["--samples", "200"]
@@ -46,6 +51,22 @@ def write_doc(tmp_path: Path, doc: dict, name: str = "scenario.json") -> Path:
     p = tmp_path / name
     p.write_text(json.dumps(doc))
     return p
+
+
+def preset_world(name: str, samples: int):
+    """The preset's document with ``samples``, validated afresh, and its bank."""
+    s = parse_scenario({**preset_document(name), "simulation": {"samples": samples}})
+    return s, build_world(s)
+
+
+def assert_plan_object(printed: dict, ran) -> None:
+    """A printed plan object against the test simulator's run of its actions."""
+    assert printed["attempted"] == ran.attempted
+    assert printed["skipped"] == ran.skipped
+    assert printed["success"] == ran.success
+    for key, value in (("cost", ran.cost), ("human_cost", ran.human_cost),
+                       ("robot_cost", ran.robot_cost)):
+        assert printed[key] == pytest.approx(value, rel=1e-12), key
 
 
 def small_doc(**simulation) -> dict:
@@ -76,12 +97,17 @@ def test_solve_json_has_the_contract_keys_and_a_plan_object(capsys):
 
 
 def test_solve_json_cost_is_the_evaluation_of_its_actions(capsys):
+    """The plan printed, run by the test simulator (tests/planner/enumerator.py)
+    on a bank built from the preset document: valid and feasible, with the
+    cost, its two parts, every goal's success and the attempted/skipped split
+    that were printed; and its cost is the enumerated optimum."""
     rc, out, _ = run(capsys, "solve", PRESET, "--json", *FAST)
     best = json.loads(out)["best"]
-    ev = evaluate(instance(), [tuple(a) for a in best["actions"]])
-    assert ev.feasible
-    assert best["cost"] == pytest.approx(ev.cost, rel=1e-12)
-    assert best["attempted"] == ev.attempted
+    s, world = preset_world(PRESET, 200)
+    ran = run_plan(s, world, [tuple(a) for a in best["actions"]])
+    assert ran.feasible
+    assert_plan_object(best, ran)
+    assert best["cost"] == pytest.approx(enumerate_plans(s, world).cost, rel=1e-9)
 
 
 def test_solve_text_shows_status_goals_and_task_plan(capsys):
@@ -100,12 +126,23 @@ def test_solve_text_shows_status_goals_and_task_plan(capsys):
 
 
 def test_solve_with_a_node_limit_reports_a_gap(capsys):
+    """Stopped after one node, the search cannot have proven its plan: the
+    status is ``feasible``, stopped by the limit; the plan is feasible at its
+    printed cost (test simulator); the printed bound is at most the enumerated
+    optimum, which is at most that cost; the gap is (cost - bound) / cost."""
     rc, out, _ = run(capsys, "solve", "case-loose", "--json", "--node-limit", "1", *FAST)
     assert rc == 0
     doc = json.loads(out)
-    assert doc["status"] in {"feasible", "optimal"}
-    assert doc["best"] is not None
-    assert doc["stats"]["gap"] is not None
+    stats, best = doc["stats"], doc["best"]
+    assert doc["status"] == "feasible" and stats["stopped_by"] == "limit"
+    assert stats["nodes"] == 1
+    s, world = preset_world("case-loose", 200)
+    ran = run_plan(s, world, [tuple(a) for a in best["actions"]])
+    assert ran.feasible and best["cost"] == pytest.approx(ran.cost, rel=1e-12)
+    optimum = enumerate_plans(s, world).cost
+    assert stats["lower_bound"] <= optimum + 1e-9 <= best["cost"] + 2e-9
+    assert stats["gap"] == pytest.approx((best["cost"] - stats["lower_bound"]) / best["cost"])
+    assert stats["gap"] > 0
 
 
 def test_an_infeasible_problem_is_a_successful_answer(tmp_path, capsys):
@@ -145,16 +182,22 @@ def test_usage_errors_exit_2(capsys):
 
 
 def test_evaluate_json_has_feasibility_and_the_same_cost(capsys):
+    """The plan object printed against the test simulator's run of the same
+    four actions on a bank built from the preset document: g2 is placed
+    first, so attempted is [g2, g1]; cost, parts and success as simulated; it
+    is feasible (capacity 2, both successes at least the default 0.1, no
+    must_attempt), so there are no violations."""
     acts = "pick:g1,pick:g2,place:g2,place:g1"
     rc, out, _ = run(capsys, "evaluate", PRESET, "--actions", acts, "--json", *FAST)
     assert rc == 0
     doc = json.loads(out)
     assert PLAN_KEYS | {"feasible", "violations"} <= doc.keys()
-    ev = evaluate(instance(), parse_actions(acts))
-    assert doc["cost"] == ev.cost
-    assert doc["feasible"] is ev.feasible
-    assert doc["violations"] == ev.violations
-    assert doc["attempted"] == ["g2", "g1"]
+    s, world = preset_world(PRESET, 200)
+    ran = run_plan(s, world, [("pick", "g1"), ("pick", "g2"), ("place", "g2"), ("place", "g1")])
+    assert ran.attempted == ["g2", "g1"]
+    assert_plan_object(doc, ran)
+    assert ran.feasible and min(ran.success["g1"], ran.success["g2"]) >= 0.1
+    assert doc["feasible"] is True and doc["violations"] == []
 
 
 def test_evaluate_an_invalid_plan_lists_violations(capsys):
@@ -326,12 +369,45 @@ def test_presets_lists_every_preset_with_its_goal_count(capsys):
         assert ASSIGNMENTS[name] in line
 
 
+# the defaults of the planning model, section 1, written out
+SCENARIO_DEFAULTS = {
+    "floor": {"width_m": 100, "height_m": 100, "cell_m": 5, "obstacles": []},
+    "zones": [],
+    "constraints": {"must_attempt": [], "must_skip": []},
+    "cost": {"A": 1.0, "B": 0.1, "human_coef": 0.01, "robot_coef": 1.0, "min_success": 0.1},
+    "simulation": {"samples": 1000, "seed": 0, "v_min": 0.1},
+    "diversity": {"band": 0.25, "band_limit": 1000, "count": 3, "order_weight": 1,
+                  "skip_weight": 1, "min_diversity": 1},
+    "sensitivity": {"relax_s": 300},
+}
+ITEM_DEFAULTS = {
+    "zones": {"p_congested": 1.0},
+    "locations": {"name": ""},
+    "items": {"name": "", "available_at": 0},
+    "goals": {"importance": 1, "human_effort": None, "min_success": None},
+}
+ROBOT_DEFAULTS = {"v_max": 1.3, "capacity": 2, "pick_s": 10, "place_s": 10, "start_time": 0,
+                  "payload": []}
+
+
 def test_presets_name_prints_the_validated_scenario(capsys):
+    """The document printed is the preset's source files (read here as plain
+    JSON: the workcell, then the assignment's top-level parts) with every
+    omitted field filled in with the default of the planning model, section
+    1, written out above; it is a valid scenario equal to the preset."""
     rc, out, _ = run(capsys, "presets", "case-tight")
     assert rc == 0
     doc = json.loads(out)
-    assert doc == load_preset("case-tight").model_dump(mode="json")
-    assert "diversity" in doc and "sensitivity" in doc  # defaults are visible
+    folder = Path(presets_package.__file__).parent
+    expected = json.loads((folder / "workcell.json").read_text())
+    expected.update(json.loads((folder / "assignments.json").read_text())["case-tight"])
+    for part, defaults in SCENARIO_DEFAULTS.items():
+        expected[part] = {**defaults, **expected.get(part, {})} if isinstance(defaults, dict) \
+            else expected.get(part, defaults)
+    for part, defaults in ITEM_DEFAULTS.items():
+        expected[part] = [{**defaults, **x} for x in expected[part]]
+    expected["robot"] = {**ROBOT_DEFAULTS, **expected["robot"]}
+    assert doc == expected
     assert parse_scenario(doc) == load_preset("case-tight")
 
 
@@ -399,6 +475,24 @@ def _command() -> list[str]:
         return [str(script)]
     found = shutil.which("fetchwise")
     return [found] if found else [sys.executable, "-m", "planner.cli"]
+
+
+def test_the_same_plan_from_two_processes(capsys):
+    """Two fresh interpreters, with different string-hash seeds, print the
+    same answer as this process, bit for bit: JSON floats are printed with
+    repr, which reads back to the same double."""
+    argv = ["solve", PRESET, "--json", *FAST]
+    _, out, _ = run(capsys, *argv)
+    here = json.loads(out)
+    for hash_seed in ("1", "2"):
+        proc = subprocess.run(_command() + argv, capture_output=True, text=True, timeout=120,
+                              env={**os.environ, "PYTHONHASHSEED": hash_seed})
+        assert proc.returncode == 0, proc.stderr
+        there = json.loads(proc.stdout)
+        for key in ("status", "best", "diverse", "band_size", "diversity", "infeasibility"):
+            assert json.dumps(there[key]) == json.dumps(here[key]), key
+        for key in ("nodes", "lower_bound", "gap", "pruned", "dominated"):
+            assert there["stats"][key] == here["stats"][key], key
 
 
 def test_console_command_solves_a_preset():

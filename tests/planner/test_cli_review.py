@@ -20,7 +20,10 @@ from planner import cli
 from planner.cli import fmt_mmss, fmt_num, main
 from planner.plan import Instance, evaluate
 from planner.presets import load_preset, preset_document
+from planner.samples import build_world
 from planner.scenario import parse_scenario
+
+from .enumerator import enumerate_plans, run_plan
 
 PRESET = "case-mixed"
 FAST = ["--samples", "200", "--workers", "1"]
@@ -92,22 +95,58 @@ def test_solve_text_lists_the_diverse_plans(capsys):
 
 
 def test_review_json_has_the_review_keys(capsys):
+    """The review document against the test simulator and the exhaustive
+    enumerator (tests/planner/enumerator.py) on a bank built from the preset
+    document: the optimum costs the enumerated optimum; every diverse plan,
+    run by the simulator, is feasible with the cost and success printed; each
+    diff is recomputed from the two plans (cost changes, who takes which goal,
+    1-based order moves); the sensitivity rows relax each goal of the preset
+    file by 300 s; the skipped goals are those the enumerated optimum skips,
+    and each one's plan, run with that goal required, is feasible, does it and
+    costs the enumerated optimum so constrained."""
     rc, out, err = run(capsys, "review", PRESET, "--json", *FAST)
     assert rc == 0, err
+    assert err == ""
     doc = json.loads(out)
     assert REVIEW_KEYS <= doc.keys()
     assert doc["status"] == "optimal"
+    source = doc_with()
+    s = parse_scenario(source)
+    world = build_world(s)
+    ref = enumerate_plans(s, world)
+    assert doc["best"]["cost"] == pytest.approx(ref.cost, rel=1e-9)
     assert doc["diverse"][0] == doc["best"]
-    assert len(doc["diffs"]) == len(doc["diverse"]) and doc["diffs"][0]["same"] is True
+    runs = [run_plan(s, world, [tuple(a) for a in p["actions"]]) for p in doc["diverse"]]
+    for p, r in zip(doc["diverse"], runs):
+        assert r.feasible and p["attempted"] == r.attempted and p["success"] == r.success
+        assert p["cost"] == pytest.approx(r.cost, rel=1e-12)
+    assert len(doc["diffs"]) == len(doc["diverse"]) > 1
+    a = runs[0]
+    for d, b in zip(doc["diffs"], runs):
+        assert d["cost_change"] == pytest.approx(b.cost - a.cost, abs=1e-9)
+        assert d["robot_cost_change"] == pytest.approx(b.robot_cost - a.robot_cost, abs=1e-9)
+        assert d["robot_takes"] == [g for g in b.attempted if g not in a.attempted]
+        assert d["person_takes"] == [g for g in a.attempted if g not in b.attempted]
+        assert d["order_moves"] == [
+            {"goal": g, "from": a.attempted.index(g) + 1, "to": b.attempted.index(g) + 1}
+            for g in a.attempted if g in b.attempted and a.attempted.index(g) != b.attempted.index(g)]
+    assert doc["diffs"][0]["same"] is True
     assert len(doc["diversity"]) == len(doc["diverse"])
-    s = load_preset(PRESET)
     sens = doc["sensitivity"]
-    assert sens["base_cost"] == pytest.approx(doc["best"]["cost"])
-    assert [r["goal"] for r in sens["rows"]] == [g.id for g in s.goals]
-    skipped = [c["goal"] for c in doc["skipped"]]
-    assert skipped == doc["best"]["skipped"] and skipped  # g1 is skipped on this preset
-    assert all(c["reason"] for c in doc["skipped"])
-    assert err == ""
+    assert sens["base_cost"] == pytest.approx(ref.cost, rel=1e-9)
+    assert [(r["goal"], r["relaxed_t_max"]) for r in sens["rows"]] == [
+        (g["id"], g["t_max"] + 300) for g in source["goals"]]
+    assert all(r["cost"] <= sens["base_cost"] * (1 + 1e-9) for r in sens["rows"])
+    skipped = run_plan(s, world, ref.actions).skipped
+    assert [c["goal"] for c in doc["skipped"]] == skipped and skipped  # g1 on this preset
+    for c in doc["skipped"]:
+        forced = parse_scenario(doc_with(constraints={"must_attempt": [c["goal"]]}))
+        r = run_plan(forced, world, [tuple(x) for x in c["plan"]["actions"]])
+        assert r.feasible and c["goal"] in r.attempted
+        assert c["cost"] == pytest.approx(r.cost, rel=1e-12)
+        assert c["cost"] == pytest.approx(enumerate_plans(forced, world).cost, rel=1e-9)
+        assert c["cost_change"] == pytest.approx(r.cost - ref.cost, abs=1e-9)
+        assert c["reason"].startswith(f"doing {c['goal']} ")
 
 
 def test_review_text_shows_plans_side_by_side_and_the_reports(capsys):
@@ -277,8 +316,8 @@ def test_refine_refuses_to_approve_an_infeasible_revision(tmp_path, capsys, monk
 
 
 @pytest.mark.parametrize("line,message", [
-    ("x1 g3 1:00", "before t_min"),
-    ("x4 g3 1.5", "outside 0 to 1"),
+    ("x1 g3 1:00", "x1 g3 1:00: 1:00 is before the window opens at 11:09"),
+    ("x4 g3 1.5", "x4 g3 1.5: 1.5 is not a probability (0 to 1)"),
     ("x4 g3 high", "not a probability"),
     ("x2 g3; x3 g3", "forced both ways"),
     ("frobnicate", "unknown command 'frobnicate'"),
