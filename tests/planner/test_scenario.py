@@ -7,6 +7,7 @@ one Problem per problem.
 from __future__ import annotations
 
 import copy
+import json
 import math
 
 import pytest
@@ -395,5 +396,315 @@ def test_a_floor_too_fine_or_a_bank_too_large_is_refused_before_building_it(make
     assert any(p.path == "floor.cell_m" and "100,000,000 cells" in p.message for p in problems_of(doc))
     doc = make_doc()
     doc["locations"] += [{"id": f"X{k}", "x": 5 + k % 3, "y": 5} for k in range(200)]
+    doc["items"] += [{"id": f"j{k}", "location": f"X{k}"} for k in range(200)]
     doc["simulation"] = {"samples": 100000}
     assert any(p.path == "simulation.samples" and "GiB" in p.message for p in problems_of(doc))
+
+
+def test_the_bank_estimate_counts_only_the_locations_a_plan_can_visit(make_doc, parse, problems_of):
+    # 203 locations of 100,000 samples would need 2 x 8 x 203^2 x 1e5 B = 61.4 GiB,
+    # but a plan visits only S, A and B (start, item, destination): 14 MiB
+    doc = make_doc(simulation={"samples": 100000})
+    doc["locations"] += [{"id": f"X{k}", "x": 5 + k % 3, "y": 5} for k in range(200)]
+    assert parse(doc).simulation.samples == 100000
+    # goals' destinations count: S, A and 200 X: 16 x 202^2 x 1e5 B = 60.8 GiB
+    doc["items"] += [{"id": f"j{k}", "location": "A"} for k in range(199)]
+    doc["goals"] += [{"id": f"h{k}", "item": f"j{k}", "destination": f"X{k}",
+                      "t_min": 0, "t_max": 10} for k in range(199)]
+    p = only(problems_of(doc), "simulation.samples")
+    assert "202 locations" in p.message and "60.8 GiB" in p.message
+
+
+# ---------------------------------------------------------------------------
+# Numbers are bounded (issue 6, point 3): the values that used to overflow
+
+
+def test_a_huge_floor_of_tiny_cells_is_a_range_error_not_an_overflow(make_doc, problems_of):
+    # width / cell = 1e608 overflowed round() inside the cross-field check
+    doc = make_doc(floor={"width_m": 1e308, "height_m": 30, "cell_m": 1e-300})
+    problems = problems_of(doc)
+    assert sorted(p.path for p in problems) == ["floor.cell_m", "floor.width_m"]
+    assert all("out of range" in p.message for p in problems)
+
+
+def test_a_floor_within_range_but_huge_in_cells_is_refused_without_overflow(make_doc, problems_of):
+    # 100 km by 1 cm cells: 1e14 cells, every number in range
+    doc = make_doc(floor={"width_m": 100000, "height_m": 100000, "cell_m": 0.01})
+    doc["locations"] = [dict(l, x=l["x"] + 0.001) for l in doc["locations"]]
+    p = only(problems_of(doc), "floor.cell_m")
+    assert "100,000,000,000,000 cells" in p.message
+
+
+@pytest.mark.parametrize("part, field, value", [
+    ("cost", "human_coef", 1e308), ("cost", "robot_coef", 1e308), ("cost", "A", 1e300),
+    ("cost", "B", 1e300), ("goals", "importance", 1e308), ("goals", "human_effort", 1e308),
+    ("goals", "t_max", 1.7e308), ("sensitivity", "relax_s", 1e308),
+    ("robot", "pick_s", 1e308), ("robot", "v_max", 1e308), ("simulation", "v_min", 1e-300),
+    ("robot", "capacity", 10**30), ("simulation", "seed", 2**64),
+])
+def test_huge_or_tiny_numbers_are_out_of_range(make_doc, problems_of, part, field, value):
+    doc = make_doc()
+    node = doc["goals"][0] if part == "goals" else doc.setdefault(part, {})
+    node[field] = value
+    path = "goals[0]." + field if part == "goals" else f"{part}.{field}"
+    p = only(problems_of(doc), path)
+    assert p.message.startswith("out of range: must be ") and "(got " in p.message
+
+
+def test_out_of_range_names_the_bound_and_the_value(make_doc, problems_of):
+    p = only(problems_of(make_doc(cost={"human_coef": 1e308})), "cost.human_coef")
+    assert str(p) == "cost.human_coef: out of range: must be at most 1000000 (got 1e+308)"
+    p = only(problems_of(make_doc(robot={"start": "S", "capacity": 0})), "robot.capacity")
+    assert str(p) == "robot.capacity: out of range: must be at least 1 (got 0)"
+
+
+def test_every_deadline_of_the_shift_can_be_relaxed_by_the_largest_relax_s(make_doc, parse):
+    from planner.scenario import MAX_RELAX_S, MAX_TIME_S, replace_goal
+
+    doc = make_doc(sensitivity={"relax_s": MAX_RELAX_S})
+    doc["goals"][0].update(t_min=MAX_TIME_S, t_max=MAX_TIME_S)
+    s = parse(doc)
+    relaxed = replace_goal(s, "g1", t_max=s.goals[0].t_max + s.sensitivity.relax_s)
+    assert relaxed.goals[0].t_max == 11_000_000
+
+
+@pytest.mark.parametrize("where, field", [
+    ("goal", "t_min"), ("goal", "t_max"), ("robot", "start_time"), ("item", "available_at"),
+    ("robot", "pick_s"), ("robot", "place_s"),
+])
+def test_negative_times_are_rejected(make_doc, problems_of, where, field):
+    # times are measured from the start of the shift
+    doc = make_doc()
+    node = {"goal": doc["goals"][0], "robot": doc["robot"], "item": doc["items"][0]}[where]
+    node[field] = -5
+    path = {"goal": "goals[0]", "robot": "robot", "item": "items[0]"}[where] + "." + field
+    problems = problems_of(doc)
+    assert path in [p.path for p in problems]
+    assert "(got -5)" in next(p for p in problems if p.path == path).message
+
+
+# ---------------------------------------------------------------------------
+# Strict types (issue 6, point 5)
+
+
+@pytest.mark.parametrize("path, value", [
+    (("goals", 0, "t_max"), "1000"),
+    (("robot", "capacity"), True),
+    (("robot", "capacity"), "2"),
+    (("robot", "v_max"), True),
+    (("cost", "min_success"), False),
+    (("simulation", "samples"), "16"),
+    (("simulation", "samples"), 16.5),
+    (("locations", 0, "x"), "5"),
+    (("goals", 0, "human_effort"), "3"),
+    (("locations", 0, "id"), 7),
+    (("items", 0, "name"), 3),
+])
+def test_no_coercion_of_strings_and_bools(make_doc, problems_of, path, value):
+    doc = make_doc()
+    node = doc
+    for part in path[:-1]:
+        node = node.setdefault(part, {}) if isinstance(part, str) else node[part]
+    node[path[-1]] = value
+    text = ".".join(str(p) for p in path).replace(".0.", "[0].")
+    p = only(problems_of(doc), text)
+    assert p.message.startswith("must be a ")
+    assert f"(got {json.dumps(value)})" in p.message
+
+
+def test_json_integers_for_numbers_and_whole_floats_for_integers_are_accepted(make_doc, parse):
+    doc = make_doc(robot={"start": "S", "v_max": 2, "capacity": 3.0},
+                   simulation={"samples": 16.0, "seed": 1e3})
+    s = parse(doc)
+    assert (s.robot.v_max, s.robot.capacity, s.simulation.samples, s.simulation.seed) == \
+        (2.0, 3, 16, 1000)
+    assert type(s.robot.capacity) is int and type(s.robot.v_max) is float
+
+
+def test_presets_and_random_scenarios_round_trip_through_their_json():
+    from planner.presets import load_preset, preset_names, random_scenario
+    from planner.scenario import revalidate
+
+    for s in [load_preset(n) for n in preset_names()] + [random_scenario(8, 3)]:
+        assert revalidate(s) == s
+        assert parse_scenario(json.loads(s.to_json())) == s
+
+
+# ---------------------------------------------------------------------------
+# Rectangles off the floor (issue 6, point 5)
+
+
+@pytest.mark.parametrize("rect, words", [
+    ({"x0": 40, "y0": 0, "x1": 50, "y1": 10}, "lies wholly off the floor 30 x 30 m"),
+    ({"x0": -20, "y0": -20, "x1": -10, "y1": -10}, "lies wholly off the floor 30 x 30 m"),
+    ({"x0": 10, "y0": 10, "x1": 35, "y1": 20}, "(10, 10)-(35, 20) reaches past the floor 30 x 30 m "
+                                                "(x1 35 > width_m 30)"),
+    ({"x0": -1, "y0": 12, "x1": 8, "y1": 31}, "(x0 -1 < 0, y1 31 > height_m 30)"),
+])
+@pytest.mark.parametrize("kind", ["obstacle", "zone"])
+def test_a_rectangle_off_the_floor_is_rejected(make_doc, problems_of, rect, words, kind):
+    doc = make_doc()
+    if kind == "obstacle":
+        doc["floor"]["obstacles"] = [rect]
+        path = "floor.obstacles[0]"
+    else:
+        doc["zones"] = [dict(rect, id="z", v_avg=0.5, v_maxdelay=0.1)]
+        path = "zones[0]"
+    assert words in only(problems_of(doc), path).message
+
+
+def test_a_rectangle_reaching_exactly_to_the_walls_is_valid(make_doc, parse):
+    doc = make_doc(zones=[{"id": "z", "x0": 0, "y0": 0, "x1": 30, "y1": 30,
+                           "v_avg": 0.5, "v_maxdelay": 0.1}])
+    doc["floor"]["obstacles"] = [{"x0": 10, "y0": 20, "x1": 20, "y1": 30}]
+    s = parse(doc)
+    assert s.zones[0].x1 == 30 and s.floor.obstacles[0].y1 == 30
+
+
+# ---------------------------------------------------------------------------
+# Empty lists and ids (issue 6, point 5)
+
+
+@pytest.mark.parametrize("kind, words", [
+    ("goals", "at least one goal is needed"),
+    ("items", "at least one item is needed"),
+    ("locations", "at least one location is needed"),
+])
+def test_an_empty_list_is_invalid_input(make_doc, problems_of, kind, words):
+    doc = make_doc(**{kind: []})
+    assert words in [p.message for p in problems_of(doc) if p.path == kind]
+
+
+def test_an_invalid_goal_is_not_also_reported_as_a_missing_one(make_doc, problems_of):
+    doc = make_doc()
+    doc["goals"][0]["t_max"] = "soon"
+    only(problems_of(doc), "goals[0].t_max")
+
+
+@pytest.mark.parametrize("value, words", [
+    ("   ", "must not be blank"),
+    ("", "must not be empty"),
+    (" g1", "must not start or end with whitespace"),
+    ("g1\t", "must not start or end with whitespace"),
+    ("g\n1", "must be printable"),
+    ("g\x001", "must be printable"),
+    ("g" * 101, "too long: at most 100 characters"),
+])
+@pytest.mark.parametrize("kind", ["locations", "items", "goals", "zones"])
+def test_ids_are_printable_and_trimmed(make_doc, problems_of, value, words, kind):
+    doc = make_doc(zones=[{"id": "z", "x0": 0, "y0": 0, "x1": 10, "y1": 10,
+                           "v_avg": 0.5, "v_maxdelay": 0.1}])
+    doc[kind][0]["id"] = value
+    problems = problems_of(doc)
+    p = next(p for p in problems if p.path == f"{kind}[0].id")
+    assert words in p.message
+
+
+def test_names_are_trimmed_and_printable(make_doc, parse, problems_of):
+    doc = make_doc(name="  tiny  ")
+    doc["items"][0]["name"] = " gear "
+    s = parse(doc)
+    assert (s.name, s.items[0].name) == ("tiny", "gear")
+    doc["locations"][0]["name"] = "start\nhere"
+    assert "must be printable" in only(problems_of(doc), "locations[0].name").message
+
+
+# ---------------------------------------------------------------------------
+# Misspelled keys (issue 6, point 11)
+
+
+@pytest.mark.parametrize("where, key, path, hint", [
+    ("goal", "t_mx", "goals[0].t_mx", "did you mean 't_max'?"),
+    ("robot", "v_mx", "robot.v_mx", "did you mean 'v_max'?"),
+    ("top", "simulaton", "simulaton", "did you mean 'simulation'?"),
+    ("zone", "p_congestion", "zones[0].p_congestion", "did you mean 'p_congested'?"),
+    ("top", "colour", "colour", "the fields here are name, floor, zones"),
+])
+def test_a_misspelled_key_is_answered_with_the_nearest_name(make_doc, problems_of, where, key,
+                                                            path, hint):
+    doc = make_doc(zones=[{"id": "z", "x0": 0, "y0": 0, "x1": 10, "y1": 10,
+                           "v_avg": 0.5, "v_maxdelay": 0.1}])
+    node = {"goal": doc["goals"][0], "robot": doc["robot"], "top": doc,
+            "zone": doc["zones"][0]}[where]
+    node[key] = node.pop(key.replace("mx", "max"), 1) if where != "top" else {}
+    p = next(p for p in problems_of(doc) if p.path == path)
+    assert p.message.startswith("unknown field")
+    assert hint in p.message
+
+
+def test_a_cross_field_problem_is_still_found_beside_an_unknown_field(make_doc, problems_of):
+    doc = make_doc()
+    doc["robot"]["colour"] = "red"
+    doc["goals"][0].update(t_min=300, t_max=120)
+    assert sorted(p.path for p in problems_of(doc)) == ["goals[0].t_max", "robot.colour"]
+
+
+def test_an_integer_too_long_for_python_is_an_input_error(tmp_path):
+    from planner.scenario import load_scenario
+
+    path = tmp_path / "big.json"
+    path.write_text('{"simulation": {"seed": ' + "9" * 5000 + "}}")
+    with pytest.raises(ScenarioError, match="not valid JSON"):
+        load_scenario(path)
+
+
+# ---------------------------------------------------------------------------
+# The JSON schema explains every field (issue 6, point 11)
+
+
+def _schema_objects():
+    from planner.scenario import scenario_schema
+
+    schema = scenario_schema()
+    return [("Scenario", schema)] + list(schema["$defs"].items())
+
+
+def test_every_model_and_field_of_the_schema_has_a_description():
+    missing = [name for name, d in _schema_objects() if not d.get("description")]
+    missing += [f"{name}.{k}" for name, d in _schema_objects()
+                for k, v in d["properties"].items() if not v.get("description")]
+    assert missing == []
+
+
+def test_every_number_of_the_schema_has_a_finite_range():
+    def numbers(prop):
+        return [prop] if prop.get("type") in ("number", "integer") else \
+            [a for a in prop.get("anyOf", []) if a.get("type") in ("number", "integer")]
+
+    unbounded = []
+    for name, d in _schema_objects():
+        for k, v in d["properties"].items():
+            for n in numbers(v):
+                lo = n.get("minimum", n.get("exclusiveMinimum"))
+                hi = n.get("maximum", n.get("exclusiveMaximum"))
+                if lo is None or hi is None or not (-1e6 <= lo and hi <= 2**53):
+                    unbounded.append(f"{name}.{k}")
+    assert unbounded == []
+
+
+@pytest.mark.parametrize("model, field, words", [
+    ("Cost", "human_coef", "square metre"),
+    ("Cost", "robot_coef", "per metre"),
+    ("Zone", "v_maxdelay", "2 sigma"),
+    ("Zone", "v_maxdelay", "m/s"),
+    ("Zone", "p_congested", "share"),
+    ("Diversity", "band", "share above the optimal cost"),
+    ("Diversity", "band_limit", "most plans"),
+    ("Goal", "t_max", "seconds"),
+    ("Robot", "v_max", "m/s"),
+    ("Floor", "cell_m", "metres"),
+])
+def test_descriptions_give_the_meaning_and_the_unit(model, field, words):
+    d = dict(_schema_objects())[model]
+    assert words in d["properties"][field]["description"]
+
+
+def test_the_scenario_checks_use_the_floor_grid_without_a_local_import():
+    # imports run one way: floor <- scenario (issue 6, point 16)
+    import inspect
+
+    import planner.floor
+    import planner.scenario
+
+    assert planner.scenario.Grid is planner.floor.Grid
+    assert "import" not in inspect.getsource(planner.scenario.check)
