@@ -211,12 +211,27 @@ class ProgressBar(Callbacks):
         self.draw(progress)
 
     def line(self, p: Progress) -> str:
-        gap = p.gap
-        done = 0.0 if gap is None else min(1.0, max(0.0, 1.0 - gap))
+        """``search [###...] gap ...`` while the scenario itself is solved;
+        during a review's re-solves ``sensitivity 3/8 [###...]`` (the bar is
+        the share of re-solves done) and the current re-solve's nodes."""
+        if p.phase != "search" and p.tasks_total:
+            done = p.tasks_done / p.tasks_total
+            head = f"{p.phase} {p.tasks_done}/{p.tasks_total} "
+            tail = f"  nodes {p.nodes:,}  {p.elapsed_s:.1f} s"
+        elif p.phase != "search":  # e.g. explaining why no plan exists
+            done = None
+            head = f"{p.phase} "
+            tail = f"nodes {p.nodes:,}  {p.elapsed_s:.1f} s"
+        else:
+            gap = p.gap
+            done = 0.0 if gap is None else min(1.0, max(0.0, 1.0 - gap))
+            head = "search "
+            tail = (f" gap {fmt_pct(gap)}  best {fmt_num(p.incumbent)}  "
+                    f"bound {fmt_num(p.lower_bound)}  nodes {p.nodes:,}  {p.elapsed_s:.1f} s")
+        if done is None:
+            return head + tail
         full = int(round(done * self.WIDTH))
-        bar = "#" * full + "." * (self.WIDTH - full)
-        return (f"[{bar}] gap {fmt_pct(gap)}  best {fmt_num(p.incumbent)}  "
-                f"bound {fmt_num(p.lower_bound)}  nodes {p.nodes:,}  {p.elapsed_s:.1f} s")
+        return head + "[" + "#" * full + "." * (self.WIDTH - full) + "]" + tail
 
     def draw(self, p: Progress) -> None:
         text = self.line(p)
@@ -383,9 +398,13 @@ def _infeasibility_lines(result: SolveResult) -> list[str]:
 
 
 def run_review(inst: Instance, *, workers: Optional[int] = None,
-               time_limit: Optional[float] = None, bar: Optional[ProgressBar] = None) -> Review:
+               time_limit: Optional[float] = None, bar: Optional[ProgressBar] = None,
+               interrupt: Optional["_Interrupt"] = None) -> Review:
+    """The review; with ``interrupt``, Ctrl-C stops it (status cancelled, what
+    was found so far)."""
+    stop = Cancelled(interrupt.event.is_set) if interrupt is not None else None
     try:
-        rv = review(inst, workers=workers, time_limit=time_limit, callbacks=bar)
+        rv = review(inst, workers=workers, time_limit=time_limit, callbacks=bar, stop=stop)
     finally:
         if bar is not None:
             bar.close()
@@ -630,12 +649,22 @@ def _bar(args: argparse.Namespace, err: TextIO) -> Optional[ProgressBar]:
 def cmd_review(args: argparse.Namespace, out: TextIO, err: TextIO) -> int:
     scenario = load(args.scenario, samples=args.samples, seed=args.seed)
     inst = build(args.scenario, scenario)
-    rv = run_review(inst, workers=args.workers, time_limit=args.time_limit, bar=_bar(args, err))
+    with _Interrupt() as interrupt:
+        rv = run_review(inst, workers=args.workers, time_limit=args.time_limit,
+                        bar=_bar(args, err), interrupt=interrupt)
     if args.json:
         print_json(rv.to_dict(), out)
     else:
         out.write("\n".join(review_lines(inst, rv)) + "\n")
-    return EXIT_OK
+    return _interrupted(interrupt, err)
+
+
+def _interrupted(interrupt: "_Interrupt", err: TextIO) -> int:
+    """Exit status after a command that Ctrl-C may have stopped."""
+    if not interrupt.event.is_set():
+        return EXIT_OK
+    err.write("interrupted: printed what was found so far (status cancelled)\n")
+    return EXIT_INTERRUPTED
 
 
 def sensitivity_document(base: SolveResult, rep: SensitivityReport) -> dict[str, Any]:
@@ -649,16 +678,20 @@ def cmd_sensitivity(args: argparse.Namespace, out: TextIO, err: TextIO) -> int:
     scenario = load(args.scenario, samples=args.samples, seed=args.seed)
     inst = build(args.scenario, scenario)
     bar = _bar(args, err)
-    try:
-        # with the band, as in review: the same optimum when several tie
-        base = solve(inst, time_limit=args.time_limit, callbacks=bar, collect_band=True)
-    finally:
-        if bar is not None:
-            bar.close()
-    rep = sensitivity(inst, base, workers=args.workers, time_limit=args.time_limit)
+    with _Interrupt() as interrupt:
+        stop = Cancelled(interrupt.event.is_set)
+        try:
+            # with the band, as in review: the same optimum when several tie
+            base = solve(inst, time_limit=args.time_limit, stop=stop, collect_band=True,
+                         callbacks=bar)
+            rep = sensitivity(inst, base, workers=args.workers, time_limit=args.time_limit,
+                              stop=stop, callbacks=bar)
+        finally:
+            if bar is not None:
+                bar.close()
     if args.json:
         print_json(sensitivity_document(base, rep), out)
-        return EXIT_OK
+        return _interrupted(interrupt, err)
     lines = [f"{scenario.name}: {len(scenario.goals)} goals, {inst.n_samples:,} samples, "
              f"seed {scenario.simulation.seed}",
              f"status: {STATUS_TEXT.get(base.status, base.status.value)}", ""]
@@ -666,7 +699,7 @@ def cmd_sensitivity(args: argparse.Namespace, out: TextIO, err: TextIO) -> int:
         lines += _infeasibility_lines(base) + [""]
     lines += _sensitivity_lines(inst, rep, base.best)
     out.write("\n".join(lines) + "\n")
-    return EXIT_OK
+    return _interrupted(interrupt, err)
 
 
 # ---------------------------------------------------------------------------
@@ -765,7 +798,12 @@ class RefineSession:
                 self.reviews[rev.number] = rv
                 return rv
         inst = self.inst0 if rev.number == 0 else self.inst0.with_scenario(rev.scenario)
-        rv = run_review(inst, workers=self.workers, time_limit=self.time_limit)
+        bar = ProgressBar(self.text) if _isatty(self.text) else None
+        with _Interrupt() as interrupt:  # Ctrl-C stops the review, then ends the session
+            rv = run_review(inst, workers=self.workers, time_limit=self.time_limit, bar=bar,
+                            interrupt=interrupt)
+        if interrupt.event.is_set():
+            raise KeyboardInterrupt
         self.insts[rev.number] = inst
         self.reviews[rev.number] = rv
         return rv
