@@ -89,7 +89,11 @@ def _check_name(v: str) -> str:
     return v
 
 
-Num = Annotated[float, Strict()]  # an int or a float; not a string, not a bool
+def _plus_zero(v: float) -> float:
+    return v + 0.0  # -0.0 becomes 0.0 (numpy refuses a normal scale of -0.0)
+
+
+Num = Annotated[float, Strict(), AfterValidator(_plus_zero)]  # an int or a float; no string, no bool
 Int = Annotated[int, Strict(), BeforeValidator(_whole_float_to_int)]
 Id = Annotated[str, Strict(), Field(min_length=1, max_length=MAX_ID_CHARS), AfterValidator(_check_id)]
 Ref = Annotated[str, Strict()]  # an id of something else (checked against the ids)
@@ -218,12 +222,15 @@ class Goal(_Model):
     importance: Num = Field(1.0, **_WEIGHT,
                             description="weight I(g) of the goal in both terms of the cost "
                                         "(dimensionless; 1 is normal)")
-    human_effort: Optional[Num] = Field(
-        None, ge=0, le=MAX_EFFORT,
+    # (the bounds inside the Optional, before the validator: the schema says minimum/maximum)
+    human_effort: Optional[Annotated[float, Strict(), Field(ge=0, le=MAX_EFFORT),
+                                     AfterValidator(_plus_zero)]] = Field(
+        None,
         description="the person's effort e_h(g) for this goal, in cost units; replaces "
                     "cost.human_coef * d_h(g)^2 when given (null: computed from the distance)")
-    min_success: Optional[Num] = Field(
-        None, **_SHARE,
+    min_success: Optional[Annotated[float, Strict(), Field(**_SHARE),
+                                    AfterValidator(_plus_zero)]] = Field(
+        None,
         description="least success share P(g) (0..1) of the goal when the robot attempts it "
                     "(null: cost.min_success)")
 

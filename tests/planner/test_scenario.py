@@ -708,3 +708,14 @@ def test_the_scenario_checks_use_the_floor_grid_without_a_local_import():
 
     assert planner.scenario.Grid is planner.floor.Grid
     assert "import" not in inspect.getsource(planner.scenario.check)
+
+
+def test_a_negative_zero_is_a_zero(make_doc, parse):
+    # numpy's normal() refuses a scale of -0.0: a v_maxdelay of -0.0 (>= 0) broke the samples
+    from planner.samples import build_world
+
+    doc = make_doc(zones=[{"id": "z", "x0": 0, "y0": 0, "x1": 30, "y1": 10,
+                           "v_avg": 0.5, "v_maxdelay": -0.0}])
+    s = parse(doc)
+    assert math.copysign(1, s.zones[0].v_maxdelay) == 1
+    assert build_world(s).T.shape[2] == 16
