@@ -410,6 +410,28 @@ def test_text_blocks_compare_the_shown_lines_in_order():
     assert compare_text(["revision 0", "...", "cost 9.9", "..."], printed)
 
 
+def test_the_readme_layout_lists_what_is_there():
+    """Every path of the README's layout block exists, and every module and
+    subpackage of planner/ is listed."""
+    text = (ROOT / "README.md").read_text()
+    block = text[text.index("## Layout"):]
+    block = FENCE.search(block).group("body")
+    listed, folder = set(), ""
+    for line in block.splitlines():
+        name = line.split()[0] if line.strip() else ""
+        if not name or not re.fullmatch(r"[\w./-]+", name) or "." not in name and "/" not in name:
+            continue  # a continued description
+        path = (folder + name) if line.startswith("  ") else name
+        if not line.startswith(" "):
+            folder = name if name.endswith("/") else ""
+        assert (ROOT / path).exists(), f"the layout lists {path}, which does not exist"
+        listed.add(path.rstrip("/"))
+    modules = {f"planner/{p.name}" for p in (ROOT / "planner").iterdir()
+               if (p.suffix == ".py" and p.name != "__init__.py")
+               or (p.is_dir() and (p / "__init__.py").exists())}
+    assert modules <= listed, f"not in the layout: {sorted(modules - listed)}"
+
+
 INLINE = re.compile(r"`(fetchwise [^`]*case-[^`]*)`")
 
 
