@@ -14,11 +14,12 @@ locations the scenario lists.
 
 The random numbers are drawn from ``numpy.random.default_rng(seed)`` in a
 fixed order (zone by zone: N congestion draws, then N x cells speed draws).
-A path's time is ``free + sum_c w(c) / v(c)`` over its zone cells, ``w(c)``
-the half steps touching c: the weights of all paths form one sparse matrix W
-(pairs x zone cells) and ``T = free + W @ (1/v)``.  That product and the sums
-run in plain C loops in a fixed order (scipy's sparse kernels, numpy's
-``bincount``; no BLAS), so ``T`` is bit-identical for the same scenario, seed
+A path's time is ``sum_c w(c) / v(c)`` over its cells, ``w(c)`` the half
+steps touching c: the weights of all paths form one sparse matrix W (pairs x
+zone cells, plus one column for all free-flow cells) and ``T = W @ (1/v)``;
+only the speeds of the zone cells on some path are kept (every draw is made
+all the same).  That product runs in scipy's plain C loops in a fixed order
+(no BLAS), so ``T`` is bit-identical for the same scenario, seed
 and N in every process.
 """
 
@@ -72,65 +73,79 @@ def planned_locations(scenario: "Scenario") -> list["Location"]:
     return [l for l in scenario.locations if l.id in used]
 
 
-def cell_inverse_speeds(scenario: "Scenario", grid: Grid, n: int, seed: int) -> tuple[np.ndarray, np.ndarray, tuple[np.ndarray, ...]]:
-    """(cells, inv, zone_cells): inv[s, k] is 1/speed of zone cell cells[k] in
-    sample s; zone_cells[z] are the cells zone z covers."""
+def cell_inverse_speeds(scenario: "Scenario", grid: Grid, n: int, seed: int,
+                        cells: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray, tuple[np.ndarray, ...]]:
+    """(zcells, inv, zone_cells): zcells are the zone cells (sorted), inv[k, s]
+    is 1/speed of cell zcells[k] in sample s, zone_cells[z] are the cells zone
+    z covers.  With ``cells`` (a boolean mask over the grid) only the zone
+    cells it marks are kept; every draw is made all the same, so a cell's
+    speeds never depend on which others are kept."""
     v_max = scenario.robot.v_max
     v_min = scenario.simulation.v_min
     rng = np.random.default_rng(seed)
     zone_cells = tuple(grid.cells_in(z) for z in scenario.zones)
-    all_cells = np.unique(np.concatenate(zone_cells)) if zone_cells else np.zeros(0, np.int64)
-    speed = np.full((n, all_cells.size), v_max)
+    zcells = np.unique(np.concatenate(zone_cells)) if zone_cells else np.zeros(0, np.int64)
+    if cells is not None:
+        zcells = zcells[cells[zcells]]
+    speed = np.full((zcells.size, n), v_max)
     for z, zc in zip(scenario.zones, zone_cells):
         congested = rng.random(n) < z.p_congested
         d = rng.normal(v_max - z.v_avg, z.v_maxdelay / 2.0, size=(n, zc.size))
-        v = np.clip(v_max - d, v_min, v_max)
-        v = np.where(congested[:, None], v, v_max)
-        cols = np.searchsorted(all_cells, zc)
-        speed[:, cols] = np.minimum(speed[:, cols], v)
-    return all_cells, 1.0 / speed, zone_cells
+        keep = np.isin(zc, zcells)
+        v = np.minimum(np.maximum(v_max - d[:, keep].T, v_min), v_max)  # (kept cells of z, N)
+        v = np.where(congested[None, :], v, v_max)
+        rows = np.searchsorted(zcells, zc[keep])
+        speed[rows] = np.minimum(speed[rows], v)
+    return zcells, 1.0 / speed, zone_cells
+
+
+def _pair_blocks(m: int, n: int):
+    """(a, b) location-index arrays of all m x m pairs, a few location rows at
+    a time (row-major)."""
+    rows = max(1, _BLOCK_VALUES // (max(m, 1) * max(n, 1)))
+    for a0 in range(0, m, rows):
+        aa, bb = np.meshgrid(np.arange(a0, min(m, a0 + rows)), np.arange(m), indexing="ij")
+        yield aa.ravel(), bb.ravel()
 
 
 def leg_times(paths: Paths, zcells: np.ndarray, inv: np.ndarray, v_max: float) -> np.ndarray:
     """T[a, b, s]: seconds of the path a -> b in sample s, for every pair of
-    the paths' locations; zcells (sorted) and inv as cell_inverse_speeds
-    returns them, every other cell at v_max."""
+    the paths' locations.  zcells and inv as cell_inverse_speeds returns them
+    (they must hold every zone cell on the paths); every other cell is at v_max.
+
+    W[pair, k] is the sum of the half steps of the pair's path touching zone
+    cell zcells[k], its last column those touching any other cell, so that
+    T = W @ (1/v with a last row 1/v_max)."""
     m = len(paths.location_ids)
-    n = inv.shape[0]
-    T = np.zeros((m, m, n))
-    if m == 0:
-        return T
-    inv_t = np.ascontiguousarray(inv.T)  # (zone cells, N)
-    inv_free = 1.0 / v_max
-    rows = max(1, _BLOCK_VALUES // (m * max(n, 1)))  # location rows per block
-    for a0 in range(0, m, rows):
-        a1 = min(m, a0 + rows)
-        aa, bb = np.meshgrid(np.arange(a0, a1), np.arange(m), indexing="ij")
-        k, c0, c1 = paths.steps(aa.ravel(), bb.ravel())
+    n = inv.shape[1]
+    free = zcells.size  # the row of inv1 for every cell outside the zones
+    lut = np.full(paths.grid.nx * paths.grid.ny, free, dtype=np.int64)
+    lut[zcells] = np.arange(zcells.size)
+    inv1 = np.vstack([inv, np.full((1, n), 1.0 / v_max)])
+    T = np.empty((m * m, n))
+    done = 0
+    for a, b in _pair_blocks(m, n):
+        k, c0, c1 = paths.steps(a, b)
         half = paths.grid.step_lengths(c0, c1) / 2.0
-        # each half step is the weight of one of its two cells
-        kk = np.concatenate([k, k])
-        cc = np.concatenate([c0, c1])
-        ww = np.concatenate([half, half])
-        col = np.minimum(np.searchsorted(zcells, cc), max(zcells.size - 1, 0))
-        in_zone = zcells[col] == cc if zcells.size else np.zeros(cc.size, dtype=bool)
-        pairs = aa.size
-        free = np.bincount(kk[~in_zone], weights=ww[~in_zone], minlength=pairs) * inv_free
-        if in_zone.any():
-            W = csr_matrix((ww[in_zone], (kk[in_zone], col[in_zone])), shape=(pairs, zcells.size))
-            block = W @ inv_t
-        else:
-            block = np.zeros((pairs, n))
-        block += free[:, None]
-        T[a0:a1] = block.reshape(a1 - a0, m, n)
-    return T
+        # each half step weighs on one of its two cells
+        W = csr_matrix((np.concatenate([half, half]),
+                        (np.concatenate([k, k]), lut[np.concatenate([c0, c1])])),
+                       shape=(a.size, free + 1))
+        T[done:done + a.size] = W @ inv1
+        done += a.size
+    return T.reshape(m, m, n)
 
 
 def build_world(scenario: "Scenario", samples: int | None = None, seed: int | None = None) -> World:
     n = scenario.simulation.samples if samples is None else samples
     sd = scenario.simulation.seed if seed is None else seed
     paths = shortest_paths(scenario.floor, planned_locations(scenario))
-    zcells, inv, zone_cells = cell_inverse_speeds(scenario, paths.grid, n, sd)
+    on_paths = np.zeros(paths.grid.nx * paths.grid.ny, dtype=bool)
+    for a, b in _pair_blocks(len(paths.location_ids), n):
+        _, c0, c1 = paths.steps(a, b)
+        on_paths[c0] = True
+        on_paths[c1] = True
+    zcells, inv, zone_cells = cell_inverse_speeds(scenario, paths.grid, n, sd, cells=on_paths)
     T = leg_times(paths, zcells, inv, scenario.robot.v_max)
     return World(paths, T, leg_lower_bounds(T), zone_cells, n)
 
