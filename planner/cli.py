@@ -37,7 +37,7 @@ import numpy as np
 
 from .plan import Evaluation, Instance, PlanDiff, compare, evaluate, is_close, parse_actions, task_plan
 from .presets import ASSIGNMENTS, load_preset, preset_names
-from .refine import KINDS, History, Revision, fmt_mmss, parse_command
+from .refine import KINDS, History, HumanInput, Revision, fmt_mmss, fmt_mmss_pair, parse_command
 from .review import Review, diverse_plans, pairwise, review
 from .scenario import (
     Diversity,
@@ -78,11 +78,50 @@ def fmt_pct(x: Optional[float], digits: int = 1) -> str:
 
 
 def fmt_prob(p: Optional[float]) -> str:
-    return "-" if p is None else f"{p:.3f}"
+    """A probability to 3 decimals (0.9996 as 0.9999, not as a certain 1.000)."""
+    return "-" if p is None else _share(p, 3, 1.0)
 
 
 def fmt_window(t_min: float, t_max: float) -> str:
     return f"{fmt_mmss(t_min)}-{fmt_mmss(t_max)}"
+
+
+def _share(p: float, digits: int, scale: float) -> str:
+    """``p * scale`` rounded to ``digits``; a share strictly between 0 and 1
+    never prints as 0 or as the whole (one more digit, at most the last step
+    below it: 99.9, 0.999)."""
+    text = f"{p * scale:.{digits}f}"
+    if 0.0 < p < 1.0 and float(text) in (0.0, scale):
+        step = 10.0 ** -(digits + 1)
+        v = min(max(p * scale, step), scale - step)
+        text = f"{v:.{digits + 1}f}"
+    return text
+
+
+def fmt_share_words(p: float) -> str:
+    """A share as a whole percentage (``78 %``; ``99.9 %`` rather than a
+    100 % it is not)."""
+    return f"{_share(p, 0, 100.0)} %"
+
+
+def fmt_interval(lo: float, hi: float, *, percent: bool = False) -> str:
+    """An interval of shares: ``0.751-0.806``, or with ``percent`` ``75-81 %``."""
+    if percent:
+        return f"{_share(lo, 0, 100.0)}-{_share(hi, 0, 100.0)} %"
+    return f"{_share(lo, 3, 1.0)}-{_share(hi, 3, 1.0)}"
+
+
+def on_time_words(ev: Evaluation, gid: str) -> str:
+    """``g6: on time in 78 % of 1,000 sampled shifts (95 % interval 75-81 %)``."""
+    lo, hi = ev.success_interval.get(gid, (0.0, 0.0))
+    text = (f"{gid}: on time in {fmt_share_words(ev.success.get(gid, 0.0))} of "
+            f"{ev.n_samples:,} sampled shifts (95 % interval {fmt_interval(lo, hi, percent=True)})")
+    if gid in ev.median_late:
+        text += "; median arrival after the deadline"
+    return text
+
+
+MEDIAN_LATE_LEGEND = "! median arrival after the deadline (late in most sampled shifts)"
 
 
 def fmt_bytes(n: int) -> str:
@@ -285,14 +324,23 @@ def _plan_lines(inst: Instance, ev: Evaluation) -> list[str]:
     for k, gid in enumerate(ev.attempted, 1):
         g = inst.goal_index(gid)
         goal = s.goals[g]
+        late = "!" if gid in ev.median_late else ""
         rows.append([k, gid, goal.item, _loc_label(s, items[goal.item].location),
                      _loc_label(s, goal.destination), fmt_window(goal.t_min, goal.t_max),
-                     fmt_prob(ev.success.get(gid)), fmt_prob(float(inst.min_success[g])),
+                     fmt_prob(ev.success.get(gid)) + late,
+                     fmt_interval(*ev.success_interval.get(gid, (0.0, 0.0))),
+                     fmt_prob(float(inst.min_success[g])),
                      fmt_num(ev.robot_distance.get(gid), 1)])
-    lines.append(f"Attempted goals, in place order ({len(ev.attempted)})")
+    lines.append(f"Attempted goals, in place order ({len(ev.attempted)}); success over "
+                 f"{ev.n_samples:,} samples with its 95 % interval")
     if rows:
-        lines += table(["#", "goal", "item", "from", "to", "window", "success", "min",
-                        "robot m"], rows, right=(0, 6, 7, 8))
+        if ev.median_late:  # keep the success column aligned around the mark
+            for r in rows:
+                r[6] = r[6] if r[6].endswith("!") else r[6] + " "
+        lines += table(["#", "goal", "item", "from", "to", "window", "success",
+                        "95 % interval", "min", "robot m"], rows, right=(0, 6, 7, 8, 9))
+        if ev.median_late:
+            lines.append("  " + MEDIAN_LATE_LEGEND)
     else:
         lines.append("  none")
     lines.append("")
@@ -384,12 +432,21 @@ def _infeasibility_lines(result: SolveResult) -> list[str]:
     inf = result.infeasibility
     if inf is None:
         return []
-    lines = ["Why no plan exists", f"  {inf.message}"]
+    message = inf.message
+    fixes = [(x["text"], " ; ".join(HumanInput(**i).typed() for i in x["inputs"]))
+             for x in inf.suggestions]
+    if fixes:  # listed below with the input to type, so not in the sentence too
+        said = ". A single input makes a plan possible: " + ", or ".join(t for t, _ in fixes)
+        message = message.replace(said, ".") if said in message else message
+    lines = ["Why no plan exists", f"  {message}"]
     lines += [f"  - {c}" for c in inf.constraints]
     if inf.best_success:
         lines += table(["goal", "best success"],
                        [[g, fmt_prob(p)] for g, p in inf.best_success.items()],
                        right=(1,))
+    if fixes:
+        lines.append("  Would be feasible with a single input:")
+        lines += [f"  - {text} ({typed})" for text, typed in fixes]
     return lines
 
 
@@ -419,12 +476,17 @@ def _fmt_reduction(x: Optional[float]) -> str:
     return "-" if x is None else f"{x:.1f}%"
 
 
-def _plan_cell(p: Evaluation, gid: str) -> str:
+def _plan_cell(p: Evaluation, gid: str, mark: bool = False) -> str:
     """A goal in one plan: its place in the attempted order and its success
-    (``2. 0.94``), or ``skip``."""
+    (``2. 0.94``), or ``skip``; with ``mark``, a ``!`` after a success whose
+    median arrival is after the deadline (and a space after the others)."""
     if gid in p.attempted:
-        return f"{p.attempted.index(gid) + 1}. {p.success.get(gid, 0.0):.2f}"
-    return "skip"
+        cell = f"{p.attempted.index(gid) + 1}. {p.success.get(gid, 0.0):.2f}"
+    else:
+        cell = "skip"
+    if mark:
+        cell += "!" if gid in p.median_late else " "
+    return cell
 
 
 def _goal_rule(inst: Instance, g: int) -> str:
@@ -445,11 +507,20 @@ def _side_by_side_lines(inst: Instance, plans: Sequence[Evaluation]) -> list[str
     rows = [["cost"] + pad + [fmt_num(p.cost) for p in plans],
             ["human part"] + pad + [fmt_num(p.human_cost) for p in plans],
             ["robot part"] + pad + [fmt_num(p.robot_cost) for p in plans]]
+    mark = any(p.median_late for p in plans)
     for g, goal in enumerate(s.goals):
         rows.append([goal.id, fmt_window(goal.t_min, goal.t_max),
                      f"{float(inst.min_success[g]):.2f}", _goal_rule(inst, g)]
-                    + [_plan_cell(p, goal.id) for p in plans])
-    return table(headers, rows, right=tuple(range(len(lead), len(headers))))
+                    + [_plan_cell(p, goal.id, mark) for p in plans])
+    lines = table(headers, rows, right=tuple(range(len(lead), len(headers))))
+    if mark:
+        lines.append("  " + MEDIAN_LATE_LEGEND)
+    best = plans[0]
+    if best.attempted:
+        lines += ["", "Plan 1, each attempted goal on time (95 % Wilson interval over the "
+                      "sampled shifts)"]
+        lines += [f"  {on_time_words(best, gid)}" for gid in best.attempted]
+    return lines
 
 
 def _diversity_lines(matrix: Sequence[Sequence[float]], div: Diversity) -> list[str]:
@@ -474,13 +545,23 @@ def _diverse_brief_lines(inst: Instance, result: SolveResult,
     first = plans[0]
     rows = []
     for k, p in enumerate(plans, 1):
-        extra = "" if k == 1 else f"+{fmt_pct((p.cost - first.cost) / first.cost if first.cost else 0.0)}"
+        extra = "" if k == 1 else _cost_rise(p.cost, first.cost)
         rows.append([k, fmt_num(p.cost), extra,
                      _fmt_d(pairwise([first, p], div)[0][1]),
                      " ".join(p.attempted) or "-", " ".join(p.skipped) or "-"])
     lines = [f"Diverse plans ({_band_text(result, len(plans), div)})"]
     return lines + table(["plan", "cost", "", "D to 1", "attempted, in place order", "skipped"],
                          rows, right=(0, 1, 2, 3))
+
+
+def _cost_rise(cost: float, first: float) -> str:
+    """How much more a plan costs than the first, in percent (``+1.4%``);
+    ``same cost`` or ``+<0.1%`` where ``+0.0%`` would print."""
+    rise = (cost - first) / first if first else 0.0
+    text = fmt_pct(rise)
+    if text in ("0.0%", "-0.0%"):
+        return "same cost" if is_close(cost, first) else "+<0.1%"
+    return ("+" if rise > 0 else "") + text
 
 
 def _diff_brief(d: PlanDiff) -> str:
@@ -515,9 +596,11 @@ def _sensitivity_lines(inst: Instance, rep: SensitivityReport,
     """The paper's Table II, and the goals whose deadline matters most."""
     s = inst.scenario
     goals = {g.id: g for g in s.goals}
-    lines = [f"Deadline sensitivity: each deadline {fmt_mmss(rep.relax_s)} later, solved again "
+    relax = (fmt_mmss(rep.relax_s) if rep.relax_s >= 1 and rep.relax_s == round(rep.relax_s)
+             else f"{rep.relax_s:g} s")
+    lines = [f"Deadline sensitivity: each deadline {relax} later, solved again "
              f"(optimum {fmt_num(rep.base_cost)})"]
-    rows = [[r.goal, f"{fmt_mmss(goals[r.goal].t_max)} -> {fmt_mmss(r.relaxed_t_max)}",
+    rows = [[r.goal, " -> ".join(fmt_mmss_pair(goals[r.goal].t_max, r.relaxed_t_max)),
              fmt_num(r.cost), _fmt_reduction(r.reduction_pct),
              _sensitivity_change(inst, r, base)] for r in rep.rows]
     if rows:
@@ -554,9 +637,10 @@ def _skipped_lines(inst: Instance, rv: Review) -> list[str]:
         c = why.get(gid)
         if c is not None:
             lines.append(f"  {gid}: {c.reason}")
-            if c.drops:
-                lines.append("      success drops: " + ", ".join(
-                    f"{d['goal']} {d['before']:.2f} -> {d['after']:.2f}" for d in c.drops))
+            shown = [(d["goal"], f"{d['before']:.2f}", f"{d['after']:.2f}") for d in c.drops]
+            shown = [f"{g} {a} -> {b}" for g, a, b in shown if a != b]
+            if shown:
+                lines.append("      success drops: " + ", ".join(shown))
         elif inst.must_skip[inst.goal_index(gid)]:
             lines.append(f"  {gid}: the person does it (must_skip)")
         else:
@@ -812,7 +896,10 @@ class RefineSession:
         inst = self.insts[self.current.number]
         self.say(*review_lines(inst, self.review, full=full))
         if self.review.best is None:
-            self.say("", "No plan to approve in this revision: undo, or give another input.")
+            inf = self.review.result.infeasibility
+            hint = (" (each single input listed above makes a plan possible)"
+                    if inf is not None and inf.suggestions else "")
+            self.say("", f"No plan to approve in this revision: undo, or give another input{hint}.")
 
     # -- the loop
 

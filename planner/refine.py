@@ -62,7 +62,12 @@ class HumanInput(BaseModel):
         value = {"x1": self.t_max, "x4": self.min_success}.get(self.kind)
         if value is None:
             return f"{self.kind} {self.goal}"
-        return f"{self.kind} {self.goal} " + (fmt_mmss(value) if self.kind == "x1" else _num(value))
+        if self.kind == "x4":
+            return f"x4 {self.goal} {_num(value)}"
+        # m:ss for whole seconds; else the seconds, so that typing it back
+        # gives this very deadline
+        exact = fmt_mmss(value) if float(value).is_integer() else f"{value:.3f}".rstrip("0")
+        return f"x1 {self.goal} {exact}"
 
 
 def relax_deadline(goal: str, t_max: float) -> HumanInput:
@@ -122,7 +127,7 @@ def check_inputs(scenario: Scenario, inputs: Sequence[HumanInput],
             if inp.t_max is None:
                 bad(".t_max", f"x1 needs the new deadline of {inp.goal} (t_max, seconds)")
             elif inp.t_max < g.t_min:
-                shown, opens = _two_times(inp.t_max, g.t_min)
+                shown, opens = fmt_mmss_pair(inp.t_max, g.t_min)
                 bad(".t_max", f"{shown} is before the window opens at {opens}")
         elif inp.kind == "x4":
             if inp.min_success is None:
@@ -146,7 +151,7 @@ def _num(v: float) -> str:
     return str(int(v)) if float(v).is_integer() else f"{v:g}"
 
 
-def _two_times(a: float, b: float) -> tuple[str, str]:
+def fmt_mmss_pair(a: float, b: float) -> tuple[str, str]:
     """Two times in m:ss, with tenths of seconds when m:ss would print them
     the same."""
     sa, sb = fmt_mmss(a), fmt_mmss(b)
