@@ -155,6 +155,13 @@ class Clock:
         return time.monotonic() - self.t0
 
 
+def utc_timestamp() -> str:
+    """The wall-clock time now, ISO 8601 in UTC to the second
+    (``2025-01-31T14:05:09+00:00``): for a caller to stamp a document (the
+    dispatch document's ``created_at``); the search never reads it."""
+    return time.strftime("%Y-%m-%dT%H:%M:%S+00:00", time.gmtime())
+
+
 @dataclass
 class Infeasibility:
     """Why no plan meets the constraints."""
