@@ -23,6 +23,7 @@ be given instead of a file, as long as no file of that name exists.
 from __future__ import annotations
 
 import argparse
+import importlib.metadata
 import json
 import math
 import os
@@ -35,6 +36,7 @@ from typing import Any, Iterable, Optional, Sequence, TextIO
 
 import numpy as np
 
+from .dispatch import dispatch_document
 from .plan import Evaluation, Instance, PlanDiff, compare, evaluate, is_close, parse_actions, task_plan
 from .presets import ASSIGNMENTS, load_preset, preset_names
 from .refine import KINDS, History, HumanInput, Revision, fmt_mmss, fmt_mmss_pair, parse_command
@@ -49,6 +51,7 @@ from .scenario import (
     scenario_schema,
 )
 from .search import Callbacks, Cancelled, Progress, SolveResult, Status, solve
+from .search.stop import utc_timestamp
 from .sensitivity import SensitivityReport, sensitivity
 
 EXIT_OK = 0
@@ -384,6 +387,71 @@ def _task_plan_lines(inst: Instance, ev: Evaluation) -> list[str]:
     else:
         lines.append("  no steps: every goal is skipped")
     return lines
+
+
+def _times(step: dict[str, Any], key: str) -> str:
+    return " ".join(fmt_mmss(step[f"{key}_p{q}"]) for q in (10, 50, 90))
+
+
+def dispatch_lines(doc: dict[str, Any]) -> list[str]:
+    """The dispatch document (planner.dispatch) as a person reads it: the
+    robot's steps with start and end times, the person's goals, the source."""
+    src, cost = doc["source"], doc["cost"]
+    robot, person = doc["robot"], doc["person"]
+    lines = [f"For the robot: {_count(len(robot['goals']), 'goal')}, from {robot['start']} "
+             f"{robot['start_name']} at {fmt_mmss(robot['start_time'])}; times are m:ss at the "
+             f"10th, 50th and 90th percentile of {src['samples']:,} sampled shifts"]
+    rows = []
+    for k, st in enumerate(robot["steps"], 1):
+        kind = st["kind"]
+        if kind == "move":
+            where = f"{st['from']} {st['from_name']} -> {st['to']} {st['to_name']}"
+            note = f"{fmt_num(st['distance_m'], 1)} m"
+        else:
+            where = f"{st['location']} {st['location_name']}"
+            note = ""
+        if kind == "wait":
+            note = f"waits in {fmt_pct(st['share_waiting'], 0)} of shifts"
+        elif kind == "place":
+            note = (f"window {fmt_window(st['t_min'], st['t_max'])}, "
+                    f"on time {fmt_share_words(st['success'])}")
+        rows.append([k, kind, st["goal"], f"{st['item']} {st['item_name']}", where,
+                     _times(st, "s"), _times(st, "t"), note])
+    if rows:
+        lines += table(["step", "action", "goal", "item", "at", "start p10 p50 p90",
+                        "end p10 p50 p90", ""], rows,
+                       right=(0,))
+    else:
+        lines.append("  nothing to do: the person takes every goal")
+    lines += ["", f"For the person: {_count(len(person['goals']), 'goal')} the robot skips"]
+    rows = [[g["goal"], f"{g['item']} {g['item_name']}", f"{g['from']} {g['from_name']}",
+             f"{g['to']} {g['to_name']}", fmt_window(g["t_min"], g["t_max"]),
+             "taken over (x3)" if g.get("taken_over") else ""] for g in person["goals"]]
+    if rows:
+        lines += table(["goal", "item", "fetch from", "bring to", "window", ""], rows)
+    else:
+        lines.append("  none: the robot attempts every goal")
+    where = [f"scenario {src['scenario']!r}", f"{src['samples']:,} samples, seed {src['seed']}"]
+    if src.get("revision") is not None:
+        where.append(f"revision {src['revision']}")
+    if src.get("choice") is not None:
+        where.append(f"Plan {src['choice']}")
+    where += [f"fetchwise {src['version']}", src["created_at"]]
+    lines += ["", f"cost {fmt_num(cost['total'])} = human {fmt_num(cost['human'])} + robot "
+                  f"{fmt_num(cost['robot'])}", "From: " + ", ".join(where)]
+    return lines
+
+
+def _count(n: int, word: str) -> str:
+    return f"{n} {word}" + ("" if n == 1 else "s")
+
+
+def tool_version() -> str:
+    """The installed fetchwise version (package metadata), or 'unknown'."""
+    try:
+        return importlib.metadata.version("fetchwise")
+    except importlib.metadata.PackageNotFoundError:
+        return "unknown"
 
 
 def _stats_lines(result: SolveResult) -> list[str]:
@@ -1011,11 +1079,14 @@ class RefineSession:
         inst = self.insts[n]
         approved = dict(self.history.approve(plan.to_dict(), choice=k, revision=n))
         approved["task_plan"] = task_plan(inst, plan.actions)
+        approved["dispatch"] = dispatch_document(inst, plan, revision=n, choice=k,
+                                                 created_at=utc_timestamp(),
+                                                 version=tool_version())
         doc = self.history.to_dict()
         doc["approved"] = approved
         self.say(f"approved Plan {k} of revision {n}: cost {fmt_num(plan.cost)} = human "
                  f"{fmt_num(plan.human_cost)} + robot {fmt_num(plan.robot_cost)}", "")
-        self.say(*_task_plan_lines(inst, plan))
+        self.say(*dispatch_lines(approved["dispatch"]))
         return doc
 
     def history_lines(self) -> list[str]:
