@@ -67,7 +67,7 @@ MAX_NAME_CHARS = 200
 def _whole_float_to_int(v: Any) -> Any:
     # JSON Schema's "integer" includes 2.0: accept a whole float, never a
     # string or a bool (those stay as they are and fail the strict check)
-    if isinstance(v, float) and v.is_integer() and abs(v) <= MAX_SEED:
+    if isinstance(v, float) and v.is_integer():
         return int(v)
     return v
 
@@ -105,8 +105,15 @@ _WEIGHT = dict(ge=0, le=MAX_WEIGHT)
 _SHARE = dict(ge=0, le=1)
 
 
+def _one_line_description(schema: dict[str, Any], cls: Any) -> None:
+    # the docstring is the schema's description: as one line, not as wrapped in the source
+    if cls.__doc__:
+        schema["description"] = " ".join(cls.__doc__.split())
+
+
 class _Model(BaseModel):
-    model_config = ConfigDict(frozen=True, extra="forbid", allow_inf_nan=False)
+    model_config = ConfigDict(frozen=True, extra="forbid", allow_inf_nan=False,
+                              json_schema_extra=_one_line_description)
 
 
 class Rect(_Model):
@@ -426,7 +433,7 @@ _TYPE_MESSAGES = {
     "model_type": "must be an object",
     "model_attributes_type": "must be an object",
     "dict_type": "must be an object",
-    "missing": "is required",
+    "missing": "missing (a required field)",
 }
 
 

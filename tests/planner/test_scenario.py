@@ -666,6 +666,22 @@ def test_every_model_and_field_of_the_schema_has_a_description():
     assert missing == []
 
 
+def test_model_descriptions_are_one_line_each():
+    assert [name for name, d in _schema_objects() if "\n" in d["description"]] == []
+
+
+def test_a_huge_whole_float_for_an_integer_is_out_of_range_not_a_fraction(make_doc, problems_of):
+    p = only(problems_of(make_doc(simulation={"seed": 1e30})), "simulation.seed")
+    assert str(p) == "simulation.seed: out of range: must be at most 9007199254740991 (got 1e+30)"
+
+
+def test_a_missing_field_says_so(make_doc, problems_of):
+    doc = make_doc()
+    del doc["goals"][0]["t_max"]
+    assert str(only(problems_of(doc), "goals[0].t_max")) == \
+        "goals[0].t_max: missing (a required field)"
+
+
 def test_every_number_of_the_schema_has_a_finite_range():
     def numbers(prop):
         return [prop] if prop.get("type") in ("number", "integer") else \
