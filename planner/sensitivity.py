@@ -22,7 +22,7 @@ from dataclasses import dataclass, field
 from typing import Any, Optional, Sequence
 
 from .plan import Evaluation, Instance, compare, evaluate
-from .scenario import ScenarioError, replace_goal
+from .scenario import MAX_DEADLINE_S, ScenarioError, replace_goal
 from .search import Callbacks, PhaseCallbacks, Progress, SolveResult, StoppingCriterion, solve
 from .search.stop import Cancelled, Clock, Status
 
@@ -320,7 +320,8 @@ def relax_tasks(inst: Instance, base: Optional[SolveResult] = None) -> list[tupl
     s = inst.scenario
     relax = s.sensitivity.relax_s
     seeds = tuple(_known_plans(base))
-    return [("relax", g.id, g.t_max + relax, seeds) for g in s.goals
+    # a deadline already near the largest one allowed is relaxed up to it
+    return [("relax", g.id, min(g.t_max + relax, MAX_DEADLINE_S), seeds) for g in s.goals
             if g.id not in s.constraints.must_skip]
 
 
