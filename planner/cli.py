@@ -1,14 +1,15 @@
 """The command line: ``fetchwise solve | review | sensitivity | refine |
 evaluate | samples | presets | schema``.
 
-The JSON printed with ``--json`` is a contract for other tools (planning
-model, section 11): keys may be added, never renamed.
+The JSON printed with ``--json`` is a contract for other tools (docs/cli.md):
+keys may be added, never renamed.
 
 Exit status: 0 on success (an infeasible problem is a successful answer),
 2 on invalid input (the validation messages go to stderr, one line per
 problem, prefixed by the scenario argument) and on usage errors, 130 when a
-command is interrupted with Ctrl-C (``solve`` still prints the best plan so
-far, ``refine`` the revisions so far).
+command is interrupted with Ctrl-C (``solve``, ``review`` and
+``sensitivity`` still print what they found so far, status cancelled;
+``refine`` the revisions so far), without a traceback.
 
 ``refine`` talks with a person on one stream and prints one JSON document at
 the end: with ``--out FILE`` the conversation is on stdout and the document
@@ -759,7 +760,7 @@ def review_lines(inst: Instance, rv: Review, *, full: bool = True) -> list[str]:
 
 def solve_document(result: SolveResult, div: Optional[Diversity] = None,
                    diverse: Optional[Sequence[Evaluation]] = None) -> dict[str, Any]:
-    """The JSON object of ``fetchwise solve --json`` (section 11)."""
+    """The JSON object of ``fetchwise solve --json`` (docs/cli.md)."""
     if diverse is None:
         diverse = diverse_plans(result, div or Diversity())
     return {
@@ -820,7 +821,7 @@ def _interrupted(interrupt: "_Interrupt", err: TextIO) -> int:
 
 
 def sensitivity_document(base: SolveResult, rep: SensitivityReport) -> dict[str, Any]:
-    """The JSON object of ``fetchwise sensitivity --json`` (section 11)."""
+    """The JSON object of ``fetchwise sensitivity --json`` (docs/cli.md)."""
     return {"status": base.status.value, **rep.to_dict(),
             "best": base.best.to_dict() if base.best is not None else None,
             "infeasibility": base.infeasibility.to_dict() if base.infeasibility else None}

@@ -1,4 +1,4 @@
-"""The four human inputs (paper Table I, model section 9) and the refinement
+"""The four human inputs (paper Table I; docs/model.md, section 9) and the refinement
 history.
 
 Each input is a pure function from a scenario's constraints to new ones:
