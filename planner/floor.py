@@ -138,9 +138,10 @@ class Grid:
 
     def step_lengths(self, c0: np.ndarray, c1: np.ndarray) -> np.ndarray:
         """Length in metres of each step c0[k] -> c1[k] between neighbour cells."""
-        i0, j0 = np.divmod(np.asarray(c0, dtype=np.int64), self.ny)
-        i1, j1 = np.divmod(np.asarray(c1, dtype=np.int64), self.ny)
-        diag = (i0 != i1) & (j0 != j1)
+        c0, c1 = np.asarray(c0), np.asarray(c1)
+        dj = c1 % self.ny - c0 % self.ny
+        # a step changes j by dj and i by at most 1, so i changes iff c1 - c0 != dj
+        diag = (dj != 0) & (c1 - c0 != dj)
         return np.where(diag, self.cell_m * SQRT2, self.cell_m)
 
 
@@ -163,22 +164,22 @@ class Paths:
         """Every step of the paths a[k] -> b[k] (location indices), as arrays
         (k, from cell, to cell); each path's steps come last step first."""
         a = np.asarray(a, dtype=np.int64)
-        k = np.arange(a.size)
+        k = np.arange(a.size, dtype=np.int32)
         row = self.source_row[a]
-        src = self.location_cells[a]
-        cur = self.location_cells[np.asarray(b, dtype=np.int64)]
+        src = self.location_cells[a].astype(np.int32)
+        cur = self.location_cells[np.asarray(b, dtype=np.int64)].astype(np.int32)
         ks, c0s, c1s = [], [], []
         live = cur != src
         k, row, src, cur = k[live], row[live], src[live], cur[live]
         while k.size:  # one round per step of the longest path, all pairs at once
-            prev = self.pred[row, cur].astype(np.int64)
+            prev = self.pred[row, cur]
             ks.append(k)
             c0s.append(prev)
             c1s.append(cur)
             live = prev != src
             k, row, src, cur = k[live], row[live], src[live], prev[live]
         if not ks:
-            empty = np.zeros(0, dtype=np.int64)
+            empty = np.zeros(0, dtype=np.int32)
             return empty, empty, empty
         return np.concatenate(ks), np.concatenate(c0s), np.concatenate(c1s)
 

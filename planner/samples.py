@@ -119,7 +119,7 @@ def leg_times(paths: Paths, zcells: np.ndarray, inv: np.ndarray, v_max: float) -
     m = len(paths.location_ids)
     n = inv.shape[1]
     free = zcells.size  # the row of inv1 for every cell outside the zones
-    lut = np.full(paths.grid.nx * paths.grid.ny, free, dtype=np.int64)
+    lut = np.full(paths.grid.nx * paths.grid.ny, free, dtype=np.int32)
     lut[zcells] = np.arange(zcells.size)
     inv1 = np.vstack([inv, np.full((1, n), 1.0 / v_max)])
     T = np.empty((m * m, n))
