@@ -99,10 +99,12 @@ def cell_inverse_speeds(scenario: "Scenario", grid: Grid, n: int, seed: int,
     return zcells, 1.0 / speed, zone_cells
 
 
-def _pair_blocks(m: int, n: int):
+def _pair_blocks(paths: Paths, n: int):
     """(a, b) location-index arrays of all m x m pairs, a few location rows at
-    a time (row-major)."""
-    rows = max(1, _BLOCK_VALUES // (max(m, 1) * max(n, 1)))
+    a time (row-major): about _BLOCK_VALUES leg times or path steps at once."""
+    m = len(paths.location_ids)
+    per_pair = max(n, paths.grid.nx + paths.grid.ny)  # leg times, or steps of a typical path
+    rows = max(1, _BLOCK_VALUES // (max(m, 1) * per_pair))
     for a0 in range(0, m, rows):
         aa, bb = np.meshgrid(np.arange(a0, min(m, a0 + rows)), np.arange(m), indexing="ij")
         yield aa.ravel(), bb.ravel()
@@ -124,7 +126,7 @@ def leg_times(paths: Paths, zcells: np.ndarray, inv: np.ndarray, v_max: float) -
     inv1 = np.vstack([inv, np.full((1, n), 1.0 / v_max)])
     T = np.empty((m * m, n))
     done = 0
-    for a, b in _pair_blocks(m, n):
+    for a, b in _pair_blocks(paths, n):
         k, c0, c1 = paths.steps(a, b)
         half = paths.grid.step_lengths(c0, c1) / 2.0
         # each half step weighs on one of its two cells
@@ -141,7 +143,7 @@ def build_world(scenario: "Scenario", samples: int | None = None, seed: int | No
     sd = scenario.simulation.seed if seed is None else seed
     paths = shortest_paths(scenario.floor, planned_locations(scenario))
     on_paths = np.zeros(paths.grid.nx * paths.grid.ny, dtype=bool)
-    for a, b in _pair_blocks(len(paths.location_ids), n):
+    for a, b in _pair_blocks(paths, n):
         _, c0, c1 = paths.steps(a, b)
         on_paths[c0] = True
         on_paths[c1] = True
