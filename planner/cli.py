@@ -603,7 +603,8 @@ def _diversity_lines(matrix: Sequence[Sequence[float]], div: Diversity) -> list[
 
 def _band_text(result: SolveResult, n_shown: int, div: Diversity) -> str:
     n = len(result.band)
-    return (f"{n} plan{'s' if n != 1 else ''} within {fmt_pct(div.band, 0)} of the optimum, "
+    best = "the optimum" if result.status == Status.OPTIMAL else "the best plan found"
+    return (f"{n} plan{'s' if n != 1 else ''} within {fmt_pct(div.band, 0)} of {best}, "
             f"{n_shown} diverse plan{'s' if n_shown != 1 else ''} shown")
 
 
@@ -729,7 +730,9 @@ def review_lines(inst: Instance, rv: Review, *, full: bool = True) -> list[str]:
     if r.infeasibility is not None:
         lines += _infeasibility_lines(r) + [""]
     if rv.diverse:
-        lines.append(f"Plans ({_band_text(r, len(rv.diverse), div)}); Plan 1 is the optimum")
+        first = ("Plan 1 is the optimum" if r.status == Status.OPTIMAL
+                 else "Plan 1 is the best plan found, not proven optimal")
+        lines.append(f"Plans ({_band_text(r, len(rv.diverse), div)}); {first}")
         lines.append("  per goal: place in the attempted order and success probability, "
                      "or skip (the person does it)")
         lines += _side_by_side_lines(inst, rv.diverse) + [""]

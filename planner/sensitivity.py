@@ -444,7 +444,8 @@ def explain_skip(best: Evaluation, gid: str, r: SolveResult) -> Counterfactual:
     lowered = [d for d in drops if d["goal"] not in dropped
                and f"{d['before']:.2f}" != f"{d['after']:.2f}"]
     if lowered:
-        parts.append("and lower the success of " + ", ".join(
+        parts.append(("and lower the success of " if dropped else "it would lower the success of ")
+                     + ", ".join(
             f"{d['goal']} {d['before']:.2f} -> {d['after']:.2f}" for d in lowered))
     if r.status != Status.OPTIMAL:
         parts.append(f"not proven: the search stopped early ({r.status.value})")

@@ -29,9 +29,9 @@ def test_the_progress_line_names_the_phase():
 def test_the_bar_draws_the_phase_of_a_review_in_progress():
     stream = io.StringIO()
     bar = ProgressBar(stream, delay_s=0.0, interval_s=0.0)
-    bar.on_progress(Progress(10, 0.5, None, 0.0, 1, phase="skipped", tasks_done=7,
+    bar.on_progress(Progress(10, 0.5, None, 0.0, 1, phase="counterfactuals", tasks_done=7,
                              tasks_total=8))
-    assert "skipped 7/8" in stream.getvalue()
+    assert "counterfactuals 7/8" in stream.getvalue()
 
 
 # ---------------------------------------------------------------------------
@@ -219,3 +219,30 @@ def test_each_suggested_input_typed_as_shown_makes_a_plan(capsys, monkeypatch):
         # a plan of that revision, checked by the test's own simulator
         plan = cli.solve(Instance.build(sc)).best
         assert run_plan(sc, world, plan.actions).feasible, t
+
+
+def test_a_review_cut_short_does_not_call_its_best_plan_the_optimum():
+    from planner.cli import review_lines
+    from planner.plan import Instance
+    from planner.presets import load_preset
+    from planner.review import review
+    from planner.search import Cancelled
+
+    inst = Instance.build(load_preset("case-mixed"))
+    text = "\n".join(review_lines(inst, review(inst, workers=1, stop=Cancelled(lambda: True))))
+    assert "Plan 1 is the best plan found, not proven optimal" in text
+    assert "of the optimum" not in text and "Plan 1 is the optimum" not in text
+    proven = "\n".join(review_lines(inst, review(inst, workers=1)))
+    assert "Plan 1 is the optimum" in proven
+
+
+def test_a_skip_reason_with_only_lowered_successes_reads_as_a_sentence():
+    from planner.plan import Instance
+    from planner.presets import random_scenario
+    from planner.review import review
+
+    rv = review(Instance.build(random_scenario(8, 1)), workers=1)
+    only_lowered = [c for c in rv.skipped if c.drops and not c.dropped_goals]
+    assert only_lowered
+    for c in only_lowered:
+        assert "; it would lower the success of " in c.reason and "and lower" not in c.reason
