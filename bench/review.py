@@ -201,8 +201,10 @@ def _diag_init(inst: Instance) -> None:
 def _relax_solve(inst: Instance, task: tuple) -> SolveResult:
     """What one sensitivity task does (planner.sensitivity), through the
     public API: the goal's t_max raised, solved again on the same samples."""
-    _, gid, t_max = task
-    return solve(inst.with_scenario(replace_goal(inst.scenario, gid, t_max=t_max)))
+    _, gid, t_max = task[:3]
+    seeds = task[3] if len(task) > 3 else ()
+    return solve(inst.with_scenario(replace_goal(inst.scenario, gid, t_max=t_max)),
+                 incumbents=seeds)
 
 
 def _timed_in_worker(task: tuple) -> tuple[int, float, float, float]:
