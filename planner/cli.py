@@ -501,13 +501,9 @@ def _infeasibility_lines(result: SolveResult) -> list[str]:
     inf = result.infeasibility
     if inf is None:
         return []
-    message = inf.message
     fixes = [(x["text"], " ; ".join(HumanInput(**i).typed() for i in x["inputs"]))
              for x in inf.suggestions]
-    if fixes:  # listed below with the input to type, so not in the sentence too
-        said = ". A single input makes a plan possible: " + ", or ".join(t for t, _ in fixes)
-        message = message.replace(said, ".") if said in message else message
-    lines = ["Why no plan exists", f"  {message}"]
+    lines = ["Why no plan exists", f"  {inf.message}"]
     lines += [f"  - {c}" for c in inf.constraints]
     if inf.best_success:
         lines += table(["goal", "best success"],
@@ -656,8 +652,8 @@ def _sensitivity_change(inst: Instance, row: Any, base: Optional[Evaluation]) ->
         text = _diff_brief(compare(base, row.plan, inst.goal_ids))
         if row.cost is not None and is_close(row.cost, base.cost):
             text += " (same cost)"
-    if row.status != Status.OPTIMAL.value:
-        text += f" ({row.status})"
+    if row.status not in (Status.OPTIMAL.value, Status.INFEASIBLE.value):
+        text += f" (not proven: {row.status})"
     return text
 
 
@@ -668,8 +664,10 @@ def _sensitivity_lines(inst: Instance, rep: SensitivityReport,
     goals = {g.id: g for g in s.goals}
     relax = (fmt_mmss(rep.relax_s) if rep.relax_s >= 1 and rep.relax_s == round(rep.relax_s)
              else f"{rep.relax_s:g} s")
+    base_proven = all(r.base_proven for r in rep.rows)
     lines = [f"Deadline sensitivity: each deadline {relax} later, solved again "
-             f"(optimum {fmt_num(rep.base_cost)})"]
+             f"({'optimum' if base_proven else 'best plan found, not proven'} "
+             f"{fmt_num(rep.base_cost)})"]
     rows = [[r.goal, " -> ".join(fmt_mmss_pair(goals[r.goal].t_max, r.relaxed_t_max)),
              fmt_num(r.cost), _fmt_reduction(r.reduction_pct),
              _sensitivity_change(inst, r, base)] for r in rep.rows]
@@ -1082,10 +1080,10 @@ class RefineSession:
         plan = rv.diverse[k - 1]
         inst = self.insts[n]
         approved = dict(self.history.approve(plan.to_dict(), choice=k, revision=n))
-        approved["task_plan"] = task_plan(inst, plan.actions)
         approved["dispatch"] = dispatch_document(inst, plan, revision=n, choice=k,
                                                  created_at=utc_timestamp(),
                                                  version=tool_version())
+        approved["task_plan"] = approved["dispatch"]["robot"]["steps"]  # the same steps
         doc = self.history.to_dict()
         doc["approved"] = approved
         self.say(f"approved Plan {k} of revision {n}: cost {fmt_num(plan.cost)} = human "

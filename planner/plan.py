@@ -455,11 +455,12 @@ class PlanDiff:
     robot_takes: list[str] = field(default_factory=list)  # skipped in a, attempted in b
     person_takes: list[str] = field(default_factory=list)  # attempted in a, skipped in b
     success_changes: list[dict[str, Any]] = field(default_factory=list)  # goal, before, after
+    cost_tol: float = 1e-9  # cost changes up to this are rounding (relative to the costs)
 
     @property
     def same(self) -> bool:
         return not (self.order_moves or self.robot_takes or self.person_takes
-                    or self.success_changes) and abs(self.cost_change) < 1e-9
+                    or self.success_changes) and abs(self.cost_change) <= self.cost_tol
 
     def to_dict(self) -> dict[str, Any]:
         return {"cost_change": self.cost_change, "human_cost_change": self.human_cost_change,
@@ -481,13 +482,11 @@ class PlanDiff:
             before, after = _shown(c["before"]), _shown(c["after"])
             if before != after:
                 out.append(f"success of {c['goal']}: {before} -> {after}")
-        if f"{abs(self.cost_change):.1f}" == "0.0":
-            out.append("cost unchanged")
-        else:
-            parts = [f"{name} {v:+.1f}" for name, v in (("human", self.human_cost_change),
-                                                       ("robot", self.robot_cost_change))
-                     if f"{abs(v):.1f}" != "0.0"]
-            out.append(f"cost {self.cost_change:+.1f}" + (f" ({', '.join(parts)})" if parts else ""))
+        parts = [f"{name} {v:+.1f}" for name, v in (("human", self.human_cost_change),
+                                                   ("robot", self.robot_cost_change))
+                 if f"{abs(v):.1f}" != "0.0"]
+        total = "unchanged" if f"{abs(self.cost_change):.1f}" == "0.0" else f"{self.cost_change:+.1f}"
+        out.append(f"cost {total}" + (f" ({', '.join(parts)})" if parts else ""))
         return out
 
 
@@ -506,6 +505,7 @@ def compare(a: Evaluation, b: Evaluation, goal_ids: Optional[Sequence[str]] = No
         if abs(after - before) >= SUCCESS_TOL:
             changes.append({"goal": g, "before": before, "after": after, "change": after - before})
     return PlanDiff(
+        cost_tol=1e-9 * max(1.0, abs(a.cost), abs(b.cost)),
         cost_change=b.cost - a.cost,
         human_cost_change=b.human_cost - a.human_cost,
         robot_cost_change=b.robot_cost - a.robot_cost,

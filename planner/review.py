@@ -18,8 +18,8 @@ from .sensitivity import (
     sensitivity_from,
 )
 
-__all__ = ["PlanDiff", "Review", "compare", "d1", "d2", "diverse_plans", "diversity",
-           "pairwise", "review", "select_diverse"]
+__all__ = ["Review", "d1", "d2", "diverse_plans", "diversity", "pairwise", "review",
+           "select_diverse"]
 
 
 def d1(a: Sequence[str], b: Sequence[str]) -> int:

@@ -22,7 +22,7 @@ from dataclasses import dataclass, field
 from typing import Any, Optional, Sequence
 
 from .plan import Evaluation, Instance, compare, evaluate
-from .scenario import MAX_DEADLINE_S, ScenarioError, replace_goal
+from .scenario import MAX_DEADLINE_S
 from .search import Callbacks, PhaseCallbacks, Progress, SolveResult, StoppingCriterion, solve
 from .search.stop import Cancelled, Clock, Status
 
@@ -47,10 +47,15 @@ def _init_worker(world, cancel) -> None:
 
 
 def _variant(inst: Instance, task: tuple) -> Instance:
+    """The instance of a task on the same samples.  A relaxed deadline is a
+    later ``t_max`` (capped by relax_tasks at the largest one allowed), so the
+    variant is valid without validating the whole scenario again."""
     kind, gid, value = task[:3]
     s = inst.scenario
     if kind == "relax":
-        return inst.with_scenario(replace_goal(s, gid, t_max=value))
+        goals = tuple(g.model_copy(update={"t_max": float(value)}) if g.id == gid else g
+                      for g in s.goals)
+        return inst.with_scenario(s.model_copy(update={"goals": goals}))
     if kind == "require":
         cons = s.constraints.model_copy(update={
             "must_attempt": tuple(sorted(set(s.constraints.must_attempt) | {gid}))})
@@ -60,19 +65,14 @@ def _variant(inst: Instance, task: tuple) -> Instance:
 
 def _run(task: tuple, inst: Instance, time_limit: Optional[float] = None,
          stop: Optional[StoppingCriterion] = None,
-         callbacks: Optional[Callbacks] = None) -> Optional[SolveResult]:
-    """The re-solve of one task, seeded with its known plans; None when the
-    variant itself is not a valid scenario."""
-    try:
-        variant = _variant(inst, task)
-    except ScenarioError:
-        return None
+         callbacks: Optional[Callbacks] = None) -> SolveResult:
+    """The re-solve of one task, seeded with its known plans."""
     seeds = task[3] if len(task) > 3 else ()
-    return solve(variant, time_limit=time_limit, stop=stop, callbacks=callbacks,
+    return solve(_variant(inst, task), time_limit=time_limit, stop=stop, callbacks=callbacks,
                  explain=task[0] == "require", incumbents=seeds)
 
 
-def _run_in_worker(args: tuple) -> Optional[SolveResult]:
+def _run_in_worker(args: tuple) -> SolveResult:
     scenario, task, time_limit = args
     assert _WORKER_WORLD is not None
     stop = Cancelled(_WORKER_CANCEL.is_set) if _WORKER_CANCEL is not None else None
@@ -129,63 +129,73 @@ PHASES = {"relax": "sensitivity", "require": "counterfactuals"}
 def run_tasks(inst: Instance, tasks: Sequence[tuple], *, workers: Optional[int] = None,
               time_limit: Optional[float] = None, stop: Optional[StoppingCriterion] = None,
               callbacks: Optional[Callbacks] = None,
-              clock: Optional[Clock] = None) -> list[Optional[SolveResult]]:
+              clock: Optional[Clock] = None) -> list[SolveResult]:
     """Solve each variant, on ``workers`` processes in all (default: the
     machine's cores): this one and a pool of ``workers - 1``.  Each pool
     worker gets the next task from the front of the list the moment it
     finishes one (a done-callback submits it); this process solves from the
     back in the meantime, so no process idles while tasks are left.  The
-    results come back in the order of ``tasks`` (None for a variant that is
-    not a valid scenario).
+    results come back in the order of ``tasks``.
 
     ``stop`` ends every re-solve, here and in the pool (a cancelled task
-    returns its best plan so far); progress goes to ``callbacks`` at least
-    twice a second, with the phase of the task and the count done."""
+    returns its best plan so far, which its seeds guarantee); progress goes
+    to ``callbacks`` at least twice a second, with the phase of the task and
+    the count done."""
     if not tasks:
         return []
     clock = clock or Clock()
-    done = [0]
+    results: list[Optional[SolveResult]] = [None] * len(tasks)
+    futures: list[tuple[int, Future]] = []
     last = [clock.elapsed()]
 
-    def report(phase: str, pr: Optional[Progress] = None) -> None:
+    def done() -> int:  # derived, never counted from two threads
+        return sum(r is not None for r in results) + sum(
+            1 for i, f in futures if results[i] is None and f.done() and not f.exception())
+
+    def phase(i: int) -> str:
+        return PHASES.get(tasks[i][0], tasks[i][0])
+
+    def report(i: int) -> None:
         if callbacks is None:
             return
         last[0] = clock.elapsed()
-        pr = pr or Progress(nodes=0, elapsed_s=last[0], incumbent=None, lower_bound=0.0,
-                            open_nodes=0)
-        callbacks.on_progress(PhaseCallbacks(None, phase, clock=clock, tasks_done=done[0],
+        pr = Progress(nodes=0, elapsed_s=last[0], incumbent=None, lower_bound=0.0, open_nodes=0)
+        callbacks.on_progress(PhaseCallbacks(None, phase(i), clock=clock, tasks_done=done(),
                                              tasks_total=len(tasks)).relabel(pr))
 
-    def here(i: int) -> Optional[SolveResult]:
-        phase = PHASES.get(tasks[i][0], tasks[i][0])
-        cb = PhaseCallbacks(callbacks, phase, clock=clock, tasks_done=done[0],
+    def here(i: int) -> None:
+        cb = PhaseCallbacks(callbacks, phase(i), clock=clock, tasks_done=done(),
                             tasks_total=len(tasks)) if callbacks is not None else None
-        r = _run(tasks[i], inst, time_limit, stop, cb)
-        done[0] += 1
-        report(phase)
-        return r
+        results[i] = _run(tasks[i], inst, time_limit, stop, cb)
+        report(i)
 
     total = workers if workers is not None else (os.cpu_count() or 1)
     if total <= 1 or len(tasks) == 1:
-        return [here(i) for i in range(len(tasks))]
+        for i in range(len(tasks)):
+            here(i)
+        return results  # type: ignore[return-value]
+
+    def stopped() -> bool:
+        if stop is None:
+            return False
+        pr = Progress(nodes=0, elapsed_s=clock.elapsed(), incumbent=None, lower_bound=0.0,
+                      open_nodes=0)
+        if stop(pr):
+            cancel.set()
+        return cancel.is_set()
+
     ex = _POOL.get(inst.world, total - 1)
     cancel = _POOL.cancel
     cancel.clear()
-    results: list[Optional[SolveResult]] = [None] * len(tasks)
-    ran = [False] * len(tasks)
     # likely longest first: a goal with an early deadline, relaxed or
     # required, opens more of the search tree than a late one
     deadline = {g.id: g.t_max for g in inst.scenario.goals}
     queue = deque(sorted(range(len(tasks)), key=lambda i: (deadline.get(tasks[i][1], 0.0), i)))
     cond = threading.Condition()
-    futures: list[tuple[int, Future]] = []
     state = {"claimed": 0, "broken": False}  # claimed: taken for the pool, not yet submitted
-    phase_of = PHASES.get(tasks[0][0], tasks[0][0])
 
     def feed(_done: Optional[Future] = None) -> None:
         with cond:
-            if _done is not None:
-                done[0] += 1
             if state["broken"] or not queue or cancel.is_set():
                 return
             i = queue.popleft()
@@ -205,53 +215,48 @@ def run_tasks(inst: Instance, tasks: Sequence[tuple], *, workers: Optional[int] 
             cond.notify_all()
         f.add_done_callback(feed)
 
-    def stopped() -> bool:
-        if stop is None:
-            return False
-        pr = Progress(nodes=0, elapsed_s=clock.elapsed(), incumbent=None, lower_bound=0.0,
-                      open_nodes=0)
-        if stop(pr):
-            cancel.set()
-        return cancel.is_set()
-
+    finished = False
     try:
-        for _ in range(total - 1):
-            feed()
+        if not stopped():
+            for _ in range(total - 1):
+                feed()
         while not stopped():
             with cond:
                 if not queue:
                     break
                 i = queue.pop()
-            results[i], ran[i] = here(i), True
-        with cond:  # the queue is empty (or cancelled): no callback claims a task any more
-            queue_left = list(queue)
+            here(i)
+        with cond:  # no callback claims a task any more: what is left runs here
             queue.clear()
             cond.wait_for(lambda: state["claimed"] == 0)
             pending = list(futures)
         for i, f in pending:
             while True:
                 try:
-                    results[i], ran[i] = f.result(timeout=REPORT_EVERY_S), True
+                    results[i] = f.result(timeout=REPORT_EVERY_S)
                     break
                 except FutureTimeout:
                     stopped()
                     if clock.elapsed() - last[0] >= REPORT_EVERY_S:
-                        report(phase_of)
+                        report(i)
                 except BrokenProcessPool:  # a worker died (killed, out of memory): run it here
                     state["broken"] = True
-                    results[i], ran[i] = here(i), True
+                    here(i)
                     break
-        for i in range(len(tasks)):  # what a broken pool never took
-            if not ran[i]:
-                results[i], ran[i] = here(i), True
+        for i in range(len(tasks)):  # what the pool never took (broken, or cancelled first)
+            if results[i] is None:
+                here(i)  # after a cancel: at once, with its seeded plan
+        finished = True
     finally:
         with cond:
             queue.clear()  # on an error here, stop feeding the pool
+        if not finished:
+            cancel.set()  # the pool's running tasks stop too; the next call clears it
         if state["broken"]:
             _POOL.close()
-        else:
+        elif finished:
             cancel.clear()
-    return results
+    return results  # type: ignore[return-value]
 
 
 # ---------------------------------------------------------------------------
@@ -267,11 +272,13 @@ class SensitivityRow:
     plan_changed: bool
     status: str
     plan: Optional[Evaluation] = field(default=None, repr=False)
+    base_proven: bool = True  # the optimum it is compared with is proven
 
     @property
     def proven(self) -> bool:
-        """The relaxed optimum is proven (not cut short by a limit or a cancel)."""
-        return self.status in (Status.OPTIMAL.value, Status.INFEASIBLE.value)
+        """Both optima of the reduction are proven: the relaxed one (not cut
+        short by a limit or a cancel) and the base one."""
+        return self.base_proven and self.status in (Status.OPTIMAL.value, Status.INFEASIBLE.value)
 
     def to_dict(self) -> dict[str, Any]:
         return {"goal": self.goal, "relaxed_t_max": self.relaxed_t_max, "cost": self.cost,
@@ -340,14 +347,12 @@ def sensitivity(inst: Instance, base: Optional[SolveResult] = None, *,
 
 
 def sensitivity_from(inst: Instance, base: SolveResult, tasks: Sequence[tuple],
-                     results: Sequence[Optional[SolveResult]]) -> SensitivityReport:
+                     results: Sequence[SolveResult]) -> SensitivityReport:
     base_cost = base.best.cost if base.best is not None else None
+    base_proven = base.status in (Status.OPTIMAL, Status.INFEASIBLE)
     rows = []
     for task, r in zip(tasks, results):
         kind, gid, t_max = task[:3]
-        if r is None:  # the relaxed deadline is not a valid scenario (out of range)
-            rows.append(SensitivityRow(gid, t_max, None, None, False, "invalid"))
-            continue
         cost = r.best.cost if r.best is not None else None
         red = reduction(base_cost, cost)
         changed = (r.best is None) != (base.best is None)
@@ -356,7 +361,8 @@ def sensitivity_from(inst: Instance, base: SolveResult, tasks: Sequence[tuple],
             # relaxed deadline, is still as good as the relaxed optimum
             again = evaluate(_variant(inst, task), base.best.actions)
             changed = not (again.feasible and again.cost <= r.best.cost + 1e-9 * max(1.0, abs(cost)))
-        rows.append(SensitivityRow(gid, t_max, cost, red, changed, r.status.value, r.best))
+        rows.append(SensitivityRow(gid, t_max, cost, red, changed, r.status.value, r.best,
+                                   base_proven))
     return SensitivityReport(base_cost, inst.scenario.sensitivity.relax_s, rows)
 
 
@@ -378,10 +384,11 @@ class Counterfactual:
     dropped_goals: list[str]  # attempted in the optimum, skipped in this plan
     reason: str
     infeasibility: Optional[dict[str, Any]] = None
+    base_proven: bool = True  # the optimum it is compared with is proven
 
     @property
     def proven(self) -> bool:
-        return self.status in (Status.OPTIMAL.value, Status.INFEASIBLE.value)
+        return self.base_proven and self.status in (Status.OPTIMAL.value, Status.INFEASIBLE.value)
 
     def to_dict(self) -> dict[str, Any]:
         return {"goal": self.goal, "status": self.status, "proven": self.proven,
@@ -418,11 +425,13 @@ def require_tasks(inst: Instance, base: SolveResult) -> list[tuple]:
 
 
 def counterfactuals_from(base: SolveResult, tasks: Sequence[tuple],
-                         results: Sequence[Optional[SolveResult]]) -> list[Counterfactual]:
+                         results: Sequence[SolveResult]) -> list[Counterfactual]:
     if base.best is None:
         return []
-    return [explain_skip(base.best, task[1], r) for task, r in zip(tasks, results)
-            if r is not None]
+    out = [explain_skip(base.best, task[1], r) for task, r in zip(tasks, results)]
+    for c in out:
+        c.base_proven = base.status == Status.OPTIMAL
+    return out
 
 
 def explain_skip(best: Evaluation, gid: str, r: SolveResult) -> Counterfactual:

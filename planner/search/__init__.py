@@ -7,7 +7,7 @@ from typing import Optional, Sequence
 import numpy as np
 
 from ..plan import EPS, Action, Instance, evaluate
-from ..scenario import Scenario
+from ..scenario import MAX_DEADLINE_S, Scenario
 from .bnb import BranchAndBound, greedy_plan
 from .stop import (
     AnyOf,
@@ -194,33 +194,41 @@ def explain_infeasibility(inst: Instance, *, time_limit: Optional[float] = None,
     else:
         msg = ("these constraints cannot hold together: " + "; ".join(described)
                + ". Best success possible for each: " + ", ".join(parts))
-    suggestions = single_input_fixes(inst, kept, best, stop=criterion, callbacks=callbacks)
-    if suggestions:
-        msg += ". A single input makes a plan possible: " + ", or ".join(
-            x["text"] for x in suggestions)
+    suggestions, complete = single_input_fixes(inst, kept, best, stop=criterion,
+                                               callbacks=callbacks)
     if not minimal:
         msg += " (the time limit cut the analysis short: the list may hold more than needed)"
+    elif not complete:
+        msg += " (the time limit cut the search for single inputs that help short)"
+    minimal = minimal and complete
     return Infeasibility(message=msg, constraints=described, best_success=best,
                          goals=[ids[k] for k in goals], first_success=first, minimal=minimal,
                          suggestions=suggestions)
 
 
 def single_input_fixes(inst: Instance, kept: list[tuple[str, int]], best: dict[str, float], *,
-                       stop, callbacks: Optional[Callbacks] = None) -> list[dict]:
+                       stop, callbacks: Optional[Callbacks] = None) -> tuple[list[dict], bool]:
     """For the goals of an irreducible set, the single inputs (paper Table I)
     that make the whole problem feasible, each tested by a search: let the
     person take a required goal (x3), lower a minimum success to the highest
     value that works (x4, found by bisection over the shares k/N; rounded
     down to two decimals), or relax a deadline by ``sensitivity.relax_s``
-    (x1).  ``stop`` is called for a fresh stopping criterion per test."""
+    (x1).  ``stop`` is called for a fresh stopping criterion per test.
+    Returns the inputs and whether every test ran to its answer (false: a
+    limit cut one short, so the list may miss some or a minimum be low)."""
     s = inst.scenario
     ids = inst.goal_ids
     N = inst.n_samples
     out: list[dict] = []
     cons = s.constraints
 
+    complete = True
+
     def works(scenario: Scenario) -> bool:
-        return feasible(inst, scenario, stop=stop(), callbacks=callbacks) is True
+        nonlocal complete
+        answer = feasible(inst, scenario, stop=stop(), callbacks=callbacks)
+        complete = complete and answer is not None
+        return answer is True
 
     def with_goal(k: int, **update) -> Scenario:
         goals = tuple(g.model_copy(update=update) if j == k else g for j, g in enumerate(s.goals))
@@ -249,11 +257,11 @@ def single_input_fixes(inst: Instance, kept: list[tuple[str, int]], best: dict[s
             if works(variant):
                 out.append({"inputs": [{"kind": "x3", "goal": gid}],
                             "text": f"let the person take {gid}"})
-        t_max = float(inst.t_max[k]) + s.sensitivity.relax_s
-        if works(with_goal(k, t_max=t_max)):
+        t_max = min(float(inst.t_max[k]) + s.sensitivity.relax_s, MAX_DEADLINE_S)
+        if t_max > inst.t_max[k] and works(with_goal(k, t_max=t_max)):
             out.append({"inputs": [{"kind": "x1", "goal": gid, "t_max": t_max}],
                         "text": f"move {gid}'s deadline to {_mmss(t_max)}"})
-    return out
+    return out, complete
 
 
 def _mmss(seconds: float) -> str:

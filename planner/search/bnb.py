@@ -34,6 +34,7 @@ from .stop import (
     Callbacks,
     Cancelled,
     Clock,
+    MaxNodes,
     Progress,
     SolveResult,
     Status,
@@ -41,6 +42,7 @@ from .stop import (
 )
 
 REPORT_EVERY_S = 0.25  # progress reports: at least twice a second
+STOP_EVERY = 16  # expansions between two looks at the stopping criteria
 DIVE_EVERY = 200  # best-first expansions between two dives for incumbents
 DOMINANCE_LIST = 24  # entries kept per dominance key (more: no check; still exact)
 MAX_OPEN_BYTES = 6 * 2**30  # open nodes' time vectors: stop (with the gap) beyond this
@@ -342,9 +344,15 @@ class BranchAndBound:
 
         next_dive = 0
         diving: Optional[_Node] = None
+        # the criteria are asked every STOP_EVERY expansions (building the
+        # progress and asking a shared cancel flag cost ~10 % when done on
+        # every node), and exactly at a node limit
+        node_cap = _node_cap(stop)
+        next_check = 0
         while open_heap or diving is not None:
             el = clock.elapsed()
-            if stop is not None:
+            if stop is not None and (nodes >= next_check or nodes >= node_cap):
+                next_check = nodes + STOP_EVERY
                 pr = progress()
                 if stop(pr):
                     cancelled = isinstance(stop, Cancelled) or (
@@ -458,6 +466,15 @@ class BranchAndBound:
             node = _Node(*state[:6], node, state[6], state[7], 0.0, 0)
         if node is not None:
             offer(node)
+
+
+def _node_cap(stop: Optional[StoppingCriterion]) -> float:
+    """The node limit among the criteria (inf: none), so that it stays exact."""
+    if isinstance(stop, MaxNodes):
+        return stop.nodes
+    if isinstance(stop, AnyOf):
+        return min((_node_cap(c) for c in stop.criteria), default=np.inf)
+    return np.inf
 
 
 def _to_actions(inst: Instance, coded: list[tuple[int, int]]) -> list[tuple[str, str]]:

@@ -135,7 +135,7 @@ def test_each_single_input_suggested_makes_the_problem_feasible():
     assert r.status == Status.INFEASIBLE
     sugg = r.infeasibility.suggestions
     assert {x["inputs"][0]["kind"] for x in sugg} >= {"x3", "x4"}
-    assert "A single input makes a plan possible: " in r.infeasibility.message
+    assert r.infeasibility.minimal  # every test ran to its answer
     for x in sugg:
         inp = HumanInput(**x["inputs"][0])
         fixed = inst.with_scenario(apply_inputs(s, [inp]))
@@ -182,3 +182,33 @@ def test_wilson_interval_covers_the_true_share_95_percent_of_the_time():
     covered = sum(lo <= p <= hi for lo, hi in (wilson_interval(int(k), n) for k in ks))
     share = covered / runs
     assert 0.93 <= share <= 0.97
+
+
+def test_a_reduction_against_a_base_cut_short_is_not_proven():
+    inst = Instance.build(load_preset("case-mixed"))
+    base = solve(inst, node_limit=1, collect_band=True)
+    assert base.status == Status.FEASIBLE
+    rep = sensitivity(inst, base, workers=1)
+    assert all(r.status == "optimal" for r in rep.rows)  # each re-solve ran to its end
+    assert not any(r.proven or r.to_dict()["proven"] for r in rep.rows)
+    assert all(r.reduction_pct >= 0 for r in rep.rows)
+
+
+def test_suggestions_cut_short_by_a_limit_say_so():
+    r = solve(_infeasible_twelve(), time_limit=0.05)
+    assert r.status == Status.INFEASIBLE
+    assert not r.infeasibility.minimal
+    assert "cut" in r.infeasibility.message
+
+
+def test_a_plan_difference_shows_offsetting_parts_and_ignores_rounding():
+    from planner.plan import Evaluation, compare
+
+    def ev(cost, human, robot):
+        return Evaluation([], [], ["g1"], cost, human, robot, {"g1": 0.0}, True, [])
+
+    offset = compare(ev(100.0, 60.0, 40.0), ev(100.0, 65.0, 35.0))
+    assert offset.lines() == ["cost unchanged (human +5.0, robot -5.0)"]
+    big = 1e9
+    assert compare(ev(big, big, 0.0), ev(big * (1 + 1e-12), big * (1 + 1e-12), 0.0)).same
+    assert not compare(ev(100.0, 100.0, 0.0), ev(100.5, 100.5, 0.0)).same

@@ -9,7 +9,8 @@ import pytest
 
 from planner.plan import Evaluation, Instance
 from planner.presets import preset_document
-from planner.review import compare, d1, d2, diversity, pairwise, review, select_diverse
+from planner.plan import compare
+from planner.review import d1, d2, diversity, pairwise, review, select_diverse
 from planner.samples import build_world
 from planner.scenario import Diversity, parse_scenario
 from planner.search import solve
