@@ -26,18 +26,15 @@ and N in every process.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import TYPE_CHECKING
 
 import numpy as np
 from scipy.sparse import csr_matrix
 
 from .floor import Grid, Paths, shortest_paths
+from .scenario import Scenario, planned_locations
 
-if TYPE_CHECKING:  # pragma: no cover
-    from .scenario import Location, Scenario
-
-# pairs of locations whose steps are walked and multiplied at once: bounds the
-# memory of the step arrays and of one block of T (pairs x N floats)
+# values handled at once: the leg times and path steps of a block of pairs (the
+# step arrays and one block of T), and the speed draws of a block of samples
 _BLOCK_VALUES = 2**23
 
 
@@ -57,29 +54,25 @@ class World:
 
     @property
     def location_ids(self) -> tuple[str, ...]:
-        """The locations of the bank (see planned_locations), not all of the scenario's."""
+        """The locations of the bank (see scenario.planned_locations), not all of the scenario's."""
         return self.paths.location_ids
 
     def loc_index(self, loc_id: str) -> int:
         return self.paths.location_ids.index(loc_id)
 
 
-def planned_locations(scenario: "Scenario") -> list["Location"]:
-    """The locations a plan can visit (the start, the items' locations, the
-    goals' destinations), in the order of scenario.locations."""
-    used = {scenario.robot.start}
-    used.update(it.location for it in scenario.items)
-    used.update(g.destination for g in scenario.goals)
-    return [l for l in scenario.locations if l.id in used]
-
-
-def cell_inverse_speeds(scenario: "Scenario", grid: Grid, n: int, seed: int,
+def cell_inverse_speeds(scenario: Scenario, grid: Grid, n: int, seed: int,
                         cells: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray, tuple[np.ndarray, ...]]:
     """(zcells, inv, zone_cells): zcells are the zone cells (sorted), inv[k, s]
     is 1/speed of cell zcells[k] in sample s, zone_cells[z] are the cells zone
     z covers.  With ``cells`` (a boolean mask over the grid) only the zone
     cells it marks are kept; every draw is made all the same, so a cell's
-    speeds never depend on which others are kept."""
+    speeds never depend on which others are kept.
+
+    A zone's N x cells speed draws are made a few sample rows at a time (about
+    _BLOCK_VALUES at once) and only the kept cells of each block stay: the
+    generator's stream is sequential, so the values are those of one N x cells
+    draw, and the memory does not grow with the zone."""
     v_max = scenario.robot.v_max
     v_min = scenario.simulation.v_min
     rng = np.random.default_rng(seed)
@@ -90,24 +83,34 @@ def cell_inverse_speeds(scenario: "Scenario", grid: Grid, n: int, seed: int,
     speed = np.full((zcells.size, n), v_max)
     for z, zc in zip(scenario.zones, zone_cells):
         congested = rng.random(n) < z.p_congested
-        d = rng.normal(v_max - z.v_avg, z.v_maxdelay / 2.0, size=(n, zc.size))
-        keep = np.isin(zc, zcells)
-        v = np.minimum(np.maximum(v_max - d[:, keep].T, v_min), v_max)  # (kept cells of z, N)
-        v = np.where(congested[None, :], v, v_max)
+        keep = np.nonzero(np.isin(zc, zcells))[0]  # columns of the draws that stay
         rows = np.searchsorted(zcells, zc[keep])
-        speed[rows] = np.minimum(speed[rows], v)
-    return zcells, 1.0 / speed, zone_cells
+        step = max(1, _BLOCK_VALUES // max(zc.size, 1))
+        for s0 in range(0, n if zc.size else 0, step):
+            s1 = min(n, s0 + step)
+            d = rng.normal(v_max - z.v_avg, z.v_maxdelay / 2.0, size=(s1 - s0, zc.size))
+            v = np.minimum(np.maximum(v_max - d[:, keep].T, v_min), v_max)  # (kept cells, block)
+            v = np.where(congested[None, s0:s1], v, v_max)
+            speed[rows, s0:s1] = np.minimum(speed[rows, s0:s1], v)
+    return zcells, np.divide(1.0, speed, out=speed), zone_cells
 
 
 def _pair_blocks(paths: Paths, n: int):
-    """(a, b) location-index arrays of all m x m pairs, a few location rows at
-    a time (row-major): about _BLOCK_VALUES leg times or path steps at once."""
+    """(a, b) location-index arrays of all m x m pairs in row-major order, in
+    consecutive blocks of about _BLOCK_VALUES leg times plus path steps (a
+    single pair may be more).  A path a -> b has at most dist[a, b] / cell_m
+    steps (each step is at least a cell long), so a block's step arrays and
+    its rows of T are bounded whatever the shape of the floor."""
     m = len(paths.location_ids)
-    per_pair = max(n, paths.grid.nx + paths.grid.ny)  # leg times, or steps of a typical path
-    rows = max(1, _BLOCK_VALUES // (max(m, 1) * per_pair))
-    for a0 in range(0, m, rows):
-        aa, bb = np.meshgrid(np.arange(a0, min(m, a0 + rows)), np.arange(m), indexing="ij")
-        yield aa.ravel(), bb.ravel()
+    steps = np.floor(paths.dist.ravel() / paths.grid.cell_m * (1 + 1e-9)).astype(np.int64)
+    ends = np.cumsum(n + steps)  # leg times and steps of the pairs up to each one
+    p0 = 0
+    while p0 < m * m:
+        done = ends[p0 - 1] if p0 else 0
+        p1 = max(p0 + 1, int(np.searchsorted(ends, done + _BLOCK_VALUES, side="right")))
+        pairs = np.arange(p0, p1)
+        yield pairs // m, pairs % m
+        p0 = p1
 
 
 def leg_times(paths: Paths, zcells: np.ndarray, inv: np.ndarray, v_max: float) -> np.ndarray:
@@ -138,7 +141,7 @@ def leg_times(paths: Paths, zcells: np.ndarray, inv: np.ndarray, v_max: float) -
     return T.reshape(m, m, n)
 
 
-def build_world(scenario: "Scenario", samples: int | None = None, seed: int | None = None) -> World:
+def build_world(scenario: Scenario, samples: int | None = None, seed: int | None = None) -> World:
     n = scenario.simulation.samples if samples is None else samples
     sd = scenario.simulation.seed if seed is None else seed
     paths = shortest_paths(scenario.floor, planned_locations(scenario))

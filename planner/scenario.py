@@ -43,7 +43,8 @@ from .floor import Grid
 
 MAX_SAMPLES = 100_000
 MAX_CELLS = 1_000_000  # grid cells of a floor
-MAX_BANK_BYTES = 4 * 2**30  # the leg-time bank T and its lower bounds, in memory
+MAX_BANK_BYTES = 4 * 2**30  # the leg-time bank T and its lower bounds; the shortest-path arrays
+MAX_SPEED_DRAWS = 2_000_000_000  # samples x zone cells: the normal draws, ~30 s
 
 MAX_FLOOR_M = 100_000.0  # floor width and height: 100 km; coordinates lie within +-this
 MIN_CELL_M = 0.01  # 1 cm
@@ -98,6 +99,9 @@ Int = Annotated[int, Strict(), BeforeValidator(_whole_float_to_int)]
 Id = Annotated[str, Strict(), Field(min_length=1, max_length=MAX_ID_CHARS), AfterValidator(_check_id)]
 Ref = Annotated[str, Strict()]  # an id of something else (checked against the ids)
 Name = Annotated[str, Strict(), Field(max_length=MAX_NAME_CHARS), AfterValidator(_check_name)]
+# (the bounds inside the type, before the validator: inside an Optional the schema says minimum/maximum)
+Share = Annotated[float, Strict(), Field(ge=0, le=1), AfterValidator(_plus_zero)]  # 0..1
+Deadline = Annotated[float, Strict(), Field(ge=0, le=MAX_DEADLINE_S), AfterValidator(_plus_zero)]  # a t_max, s
 
 _X = dict(ge=-MAX_FLOOR_M, le=MAX_FLOOR_M)  # a coordinate (on the floor: cross-field rule)
 _TIME = dict(ge=0, le=MAX_TIME_S)
@@ -149,7 +153,8 @@ class Floor(_Model):
                                     f"{MAX_CELLS:,} cells")
     obstacles: tuple[Rect, ...] = Field(
         (), description="rectangles the robot cannot enter: every cell whose centre lies in one "
-                        "is blocked; each lies on the floor and covers at least one cell centre")
+                        "is blocked; each lies on the floor (edges included), and one that "
+                        "contains no cell centre (a thin pillar) blocks nothing")
 
 
 class Zone(Rect):
@@ -235,8 +240,7 @@ class Goal(_Model):
         None,
         description="the person's effort e_h(g) for this goal, in cost units; replaces "
                     "cost.human_coef * d_h(g)^2 when given (null: computed from the distance)")
-    min_success: Optional[Annotated[float, Strict(), Field(**_SHARE),
-                                    AfterValidator(_plus_zero)]] = Field(
+    min_success: Optional[Share] = Field(
         None,
         description="least success share P(g) (0..1) of the goal when the robot attempts it "
                     "(null: cost.min_success)")
@@ -601,10 +605,12 @@ def scenario_schema() -> dict[str, Any]:
 # Cross-field checks
 
 
-def visited_locations(s: Scenario) -> set[str]:
-    """The locations a plan can visit: the start, the items' and the goals'
-    destinations (the ones the world's leg-time bank covers)."""
-    return {s.robot.start} | {it.location for it in s.items} | {g.destination for g in s.goals}
+def planned_locations(s: Scenario) -> list[Location]:
+    """The locations a plan can visit (the robot's start, the items'
+    locations, the goals' destinations), in the order of s.locations: the
+    ones the world's leg-time bank covers."""
+    used = {s.robot.start} | {it.location for it in s.items} | {g.destination for g in s.goals}
+    return [l for l in s.locations if l.id in used]
 
 
 def check(s: Scenario) -> list[Problem]:
@@ -626,7 +632,8 @@ def check(s: Scenario) -> list[Problem]:
                                f"{_num(f.cell_m)} makes {cells:,} cells of the {size} floor; at "
                                f"most {MAX_CELLS:,} are supported (use larger cells)"))
             grid_ok = False
-    n_loc = len(visited_locations(s) & {l.id for l in s.locations})
+    planned = planned_locations(s)
+    n_loc = len({l.id for l in planned})
     bank = 2 * 8 * n_loc ** 2 * s.simulation.samples
     if bank > MAX_BANK_BYTES:
         out.append(Problem("simulation.samples",
@@ -724,6 +731,14 @@ def check(s: Scenario) -> list[Problem]:
 
     if grid_ok:
         grid = Grid(f)
+        n_grid = grid.nx * grid.ny
+        zone_cells = sum(grid.cells_in(z).size for z in s.zones)
+        draws = s.simulation.samples * zone_cells
+        if draws > MAX_SPEED_DRAWS:
+            out.append(Problem("simulation.samples",
+                               f"{s.simulation.samples:,} samples x {zone_cells:,} zone cells need "
+                               f"{draws:,} random draws; at most {MAX_SPEED_DRAWS:,} are supported "
+                               f"(use fewer samples, larger cells or smaller zones)"))
         cells = {}
         for i, loc in enumerate(s.locations):
             if not (0 <= loc.x < f.width_m and 0 <= loc.y < f.height_m):
@@ -736,6 +751,16 @@ def check(s: Scenario) -> list[Problem]:
                                    f"({_num(loc.x)}, {_num(loc.y)}) is in a cell an obstacle blocks"))
                 continue
             cells[loc.id] = cell
+        # scipy's Dijkstra from each distinct cell of the planned locations:
+        # distances (float64) and predecessors (int32) over the whole grid
+        sources = len({cells[l.id] for l in planned if l.id in cells})
+        paths_bytes = 12 * sources * n_grid
+        if paths_bytes > MAX_BANK_BYTES:
+            out.append(Problem("floor.cell_m",
+                               f"{_num(f.cell_m)} makes {n_grid:,} cells of the {size} floor; the "
+                               f"shortest paths from the {sources:,} cells of the locations a plan "
+                               f"can visit need {paths_bytes / 2**30:.1f} GiB; at most "
+                               f"{MAX_BANK_BYTES / 2**30:.0f} GiB are supported (use larger cells)"))
         if s.robot.start in cells:
             reach = grid.reachable_from(cells[s.robot.start])
             for i, loc in enumerate(s.locations):

@@ -384,6 +384,10 @@ def test_bank_covers_only_the_locations_a_plan_can_visit(make_doc):
     s = parse_scenario(doc)
     w = build_world(s)
     assert w.location_ids == ("S", "A", "B", "C")
+    # one definition of those locations, the one the scenario's check counts too
+    from planner import scenario
+    assert samples.planned_locations is scenario.planned_locations
+    assert [l.id for l in scenario.planned_locations(s)] == list(w.location_ids)
     # each pair's leg times are those of the bank over all the locations
     every = shortest_paths(s.floor, s.locations)
     zcells, inv, _ = cell_inverse_speeds(s, every.grid, 64, 2)
@@ -398,3 +402,106 @@ def test_bank_does_not_depend_on_how_its_pairs_are_blocked(monkeypatch):
     whole = build_world(parse_scenario(doc)).T
     monkeypatch.setattr(samples, "_BLOCK_VALUES", 1)  # one location row at a time
     assert np.array_equal(build_world(parse_scenario(doc)).T, whole)
+
+
+# ---------------------------------------------------------------------------
+# (h) memory: speed draws a few samples at a time, pair blocks by path length
+
+
+def _one_shot_speeds(s, grid, n: int, seed: int) -> dict[int, np.ndarray]:
+    """cell -> speeds per sample, from one N x cells normal draw per zone (in
+    the documented order: N uniforms for "congested", then the normals)."""
+    rng = np.random.default_rng(seed)
+    v_max, v_min = s.robot.v_max, s.simulation.v_min
+    speed: dict[int, np.ndarray] = {}
+    for z in s.zones:
+        cells = [i * grid.ny + j for i in range(grid.nx) for j in range(grid.ny)
+                 if z.x0 <= (i + 0.5) * grid.cell_m <= z.x1 and z.y0 <= (j + 0.5) * grid.cell_m <= z.y1]
+        congested = rng.random(n) < z.p_congested
+        d = rng.normal(v_max - z.v_avg, z.v_maxdelay / 2, size=(n, len(cells)))
+        for k, c in enumerate(cells):
+            v = np.where(congested, np.minimum(np.maximum(v_max - d[:, k], v_min), v_max), v_max)
+            speed[c] = np.minimum(speed.get(c, np.full(n, v_max)), v)
+    return speed
+
+
+@pytest.mark.parametrize("block", [1, 150, 1000, 2**23])  # 1, a few, many or all sample rows
+@pytest.mark.parametrize("masked", [False, True])
+def test_speeds_drawn_in_sample_blocks_are_bit_identical_to_one_draw(monkeypatch, block, masked):
+    s = parse_scenario(_zoned_doc(1))
+    grid = shortest_paths(s.floor, s.locations).grid
+    ref = _one_shot_speeds(s, grid, 40, 7)
+    mask = None
+    if masked:  # keep every other zone cell, as build_world keeps those on paths
+        mask = np.zeros(grid.nx * grid.ny, dtype=bool)
+        mask[sorted(ref)[::2]] = True
+    monkeypatch.setattr(samples, "_BLOCK_VALUES", block)
+    zcells, inv, _ = cell_inverse_speeds(s, grid, 40, 7, cells=mask)
+    expected = sorted(ref)[::2] if masked else sorted(ref)
+    assert zcells.tolist() == expected
+    assert np.array_equal(inv, 1.0 / np.array([ref[c] for c in expected]))
+
+
+def test_a_large_zone_is_drawn_without_holding_all_its_draws():
+    # 250,000 zone cells x 200 samples: one draw of them all is 400 MB; the
+    # blocks of 2^23 values are 64 MB, and only the cells on paths are kept
+    import tracemalloc
+
+    doc = {"floor": {"width_m": 100, "height_m": 100, "cell_m": 0.2},
+           "zones": [{"id": "z", "x0": 0, "y0": 0, "x1": 100, "y1": 100, "v_avg": 0.5,
+                      "v_maxdelay": 0.4}],
+           "locations": [{"id": "S", "x": 1, "y": 1}, {"id": "A", "x": 30, "y": 2},
+                         {"id": "B", "x": 31, "y": 20}],
+           "robot": {"start": "S"}, "items": [{"id": "i1", "location": "A"}],
+           "goals": [{"id": "g1", "item": "i1", "destination": "B", "t_min": 0, "t_max": 900}],
+           "simulation": {"samples": 200}}
+    s = parse_scenario(doc)
+    tracemalloc.start()
+    try:
+        w = build_world(s)
+        peak = tracemalloc.get_traced_memory()[1]
+    finally:
+        tracemalloc.stop()
+    assert peak < 200e6, f"{peak / 1e6:.0f} MB"
+    assert np.all(w.T[0, 1] > w.dist[0, 1] / s.robot.v_max)  # the zone slows every sample
+
+
+def _serpentine_doc() -> dict:
+    """A 24 x 24 m floor of 1 m cells with eleven walls, each leaving a gap
+    at alternate ends: S -> A winds up and down one-cell corridors, some 250
+    steps against the nx + ny = 48 of a straight path.  S and T lie at one end,
+    A and B at the other, so most pairs take the long way."""
+    walls = [{"x0": x, "y0": 0 if k % 2 == 0 else 4, "x1": x + 1, "y1": 20 if k % 2 == 0 else 24}
+             for k, x in enumerate(range(1, 23, 2))]
+    return {
+        "floor": {"width_m": 24, "height_m": 24, "cell_m": 1, "obstacles": walls},
+        "zones": [{"id": "z1", "x0": 0, "y0": 10, "x1": 12, "y1": 24, "v_avg": 0.6,
+                   "v_maxdelay": 0.8, "p_congested": 0.7},
+                  {"id": "z2", "x0": 8, "y0": 0, "x1": 24, "y1": 14, "v_avg": 0.4,
+                   "v_maxdelay": 0.5, "p_congested": 0.5}],
+        "locations": [{"id": "S", "x": 0.5, "y": 0.5}, {"id": "T", "x": 0.5, "y": 1.5},
+                      {"id": "A", "x": 23.5, "y": 0.5}, {"id": "B", "x": 23.5, "y": 1.5}],
+        "robot": {"start": "S", "v_max": 1.2},
+        "items": [{"id": "i1", "location": "A"}, {"id": "i2", "location": "T"}],
+        "goals": [{"id": "g1", "item": "i1", "destination": "B", "t_min": 0, "t_max": 9000}],
+        "simulation": {"samples": 8, "seed": 3, "v_min": 0.1},
+    }
+
+
+@pytest.mark.parametrize("block", [600, 2**23])
+def test_pair_blocks_of_a_serpentine_floor_are_bounded_and_the_bank_is_right(monkeypatch, block):
+    doc = _serpentine_doc()
+    s = parse_scenario(doc)
+    monkeypatch.setattr(samples, "_BLOCK_VALUES", block)
+    w = build_world(s)
+    steps_sa = len(w.paths.cells(0, 2)) - 1
+    assert steps_sa > 4 * (24 + 24)  # the walls force a long path
+    n, m = 8, 4
+    seen = []
+    for a, b in samples._pair_blocks(w.paths, n):
+        steps = w.paths.steps(a, b)[0].size
+        # leg times and path steps held at once stay within the budget
+        assert a.size == 1 or steps + a.size * n <= block, (a.size, steps)
+        seen += list(zip(a.tolist(), b.tolist()))
+    assert seen == [(a, b) for a in range(m) for b in range(m)]  # every pair once, in order
+    np.testing.assert_allclose(w.T, _reference_bank(doc, w.paths, n, 3), rtol=1e-9, atol=0)

@@ -735,3 +735,64 @@ def test_a_negative_zero_is_a_zero(make_doc, parse):
     s = parse(doc)
     assert math.copysign(1, s.zones[0].v_maxdelay) == 1
     assert build_world(s).T.shape[2] == 16
+
+
+# ---------------------------------------------------------------------------
+# What would take unreasonable time or memory is refused by the check
+
+
+def _fine_floor_doc(make_doc, samples: int) -> dict:
+    """100 x 100 m of 0.1 m cells (1,000,000 cells), one zone over all of it."""
+    doc = make_doc(floor={"width_m": 100, "height_m": 100, "cell_m": 0.1},
+                   zones=[{"id": "z", "x0": 0, "y0": 0, "x1": 100, "y1": 100,
+                           "v_avg": 0.5, "v_maxdelay": 0.2}],
+                   simulation={"samples": samples})
+    return doc
+
+
+def test_too_many_speed_draws_are_refused_naming_the_samples(make_doc, problems_of):
+    # this scenario used to crash building the world: 1e5 x 1e6 draws, 745 GiB at once
+    p = only(problems_of(_fine_floor_doc(make_doc, 100_000)), "simulation.samples")
+    assert p.message == ("100,000 samples x 1,000,000 zone cells need 100,000,000,000 random "
+                         "draws; at most 2,000,000,000 are supported (use fewer samples, larger "
+                         "cells or smaller zones)")
+
+
+def test_speed_draws_at_the_budget_are_accepted(make_doc, parse):
+    # 2,000 samples x 1,000,000 cells: exactly the 2e9 draws supported
+    assert parse(_fine_floor_doc(make_doc, 2_000)).simulation.samples == 2_000
+
+
+def test_overlapping_zones_count_their_draws_each(make_doc, problems_of):
+    doc = _fine_floor_doc(make_doc, 1_500)  # 1.5e9 draws for one zone: fine
+    doc["zones"].append(dict(doc["zones"][0], id="z2"))  # the same cells again: 3e9
+    assert "3,000,000,000 random draws" in only(problems_of(doc), "simulation.samples").message
+
+
+def test_shortest_path_arrays_too_large_are_refused_naming_the_cell(make_doc, problems_of, parse):
+    # 1,000,000 cells x 400 distinct location cells x 12 B (dist + predecessors) = 4.5 GiB
+    doc = make_doc(floor={"width_m": 100, "height_m": 100, "cell_m": 0.1}, simulation={"samples": 1})
+    doc["locations"] += [{"id": f"X{k}", "x": 50 + 0.1 * (k % 20), "y": 50 + 0.1 * (k // 20)}
+                         for k in range(400)]
+    assert parse(doc)  # listed but not visited: no path is computed from them
+    doc["items"] += [{"id": f"j{k}", "location": f"X{k}"} for k in range(400)]
+    p = only(problems_of(doc), "floor.cell_m")
+    assert "403 cells of the locations a plan can visit need 4.5 GiB" in p.message
+    assert "at most 4 GiB" in p.message
+    # two locations in one cell share their shortest paths: 300 distinct cells, 3.4 GiB
+    doc["locations"][3:] = [dict(l, x=50 + 0.1 * (k % 15) + 0.01, y=50 + 0.1 * (k // 15 % 20))
+                            for k, l in enumerate(doc["locations"][3:])]
+    assert parse(doc)
+
+
+def test_a_thin_pillar_covering_no_cell_centre_is_accepted_as_described(make_doc, parse):
+    from planner.floor import Grid
+    from planner.scenario import Floor
+
+    doc = make_doc(floor={"width_m": 30, "height_m": 30, "cell_m": 10,
+                          "obstacles": [{"x0": 10, "y0": 10, "x1": 12, "y1": 20}]})
+    s = parse(doc)
+    assert not Grid(s.floor).blocked.any()  # it contains no cell centre and blocks nothing
+    words = Floor.model_json_schema()["properties"]["obstacles"]["description"]
+    assert "at least one cell centre" not in words
+    assert "contains no cell centre" in words and "blocks nothing" in words
