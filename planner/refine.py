@@ -28,7 +28,8 @@ from typing import Any, Literal, Optional, Sequence
 
 from pydantic import BaseModel, ConfigDict, Field
 
-from .scenario import Problem, Scenario, ScenarioError, revalidate
+from .scenario import (MAX_DEADLINE_S, Deadline, Id, Problem, Scenario, ScenarioError, Share,
+                       revalidate)
 
 KINDS = {
     "x1": "a later deadline: the goal's window closes at TIME (its t_max)",
@@ -41,14 +42,22 @@ KINDS = {
 
 class HumanInput(BaseModel):
     """One input: ``kind`` x1..x4, the goal, and its value where it has one
-    (``t_max`` in seconds for x1, ``min_success`` for x4)."""
+    (``t_max`` in seconds for x1, ``min_success`` for x4).  Strict like the
+    scenario: numbers are numbers (no string, no bool), within their ranges."""
 
     model_config = ConfigDict(frozen=True, extra="forbid", allow_inf_nan=False)
 
-    kind: Literal["x1", "x2", "x3", "x4"]
-    goal: str = Field(min_length=1)
-    t_max: Optional[float] = None
-    min_success: Optional[float] = None
+    kind: Literal["x1", "x2", "x3", "x4"] = Field(
+        description="x1: a later deadline (t_max); x2: the robot must attempt the goal; x3: the "
+                    "robot skips the goal, the person takes it over; x4: the goal's minimum "
+                    "success when the robot attempts it (min_success)")
+    goal: Id = Field(description="id of the goal the input is about")
+    t_max: Optional[Deadline] = Field(
+        None, description="x1 only: the goal's new deadline, seconds from the start of the shift "
+                          f"(t_min <= t_max <= {MAX_DEADLINE_S:,.0f})")
+    min_success: Optional[Share] = Field(
+        None, description="x4 only: the least success share P(g) (0..1) of the goal when the "
+                          "robot attempts it")
 
     def describe(self) -> str:
         if self.kind == "x1":
@@ -129,6 +138,9 @@ def check_inputs(scenario: Scenario, inputs: Sequence[HumanInput],
             elif inp.t_max < g.t_min:
                 shown, opens = fmt_mmss_pair(inp.t_max, g.t_min)
                 bad(".t_max", f"{shown} is before the window opens at {opens}")
+            elif inp.t_max > MAX_DEADLINE_S:
+                shown, latest = fmt_mmss_pair(inp.t_max, MAX_DEADLINE_S)
+                bad(".t_max", f"{shown} is after the latest deadline allowed, {latest}")
         elif inp.kind == "x4":
             if inp.min_success is None:
                 bad(".min_success", f"x4 needs the minimum success of {inp.goal} (0 to 1)")
@@ -218,7 +230,9 @@ def parse_command(scenario: Scenario, line: str) -> list[HumanInput]:
     """``x1 g3 25:00``, ``x2 g3``, ``x3 g4 g6``, ``x4 g3 0.9``; several
     separated by ``;`` make one revision.  The inputs are checked against
     ``scenario`` (check_inputs), each problem led by the part of the line it
-    is about."""
+    is about.  The inputs are made unchecked first (``model_construct``), so
+    that a value HumanInput would refuse (a deadline past MAX_DEADLINE_S, a
+    probability of 2) is reported by check_inputs in the table's terms."""
     out: list[HumanInput] = []
     typed: list[str] = []
     goals = {g.id: g for g in scenario.goals}
@@ -234,7 +248,7 @@ def parse_command(scenario: Scenario, line: str) -> list[HumanInput]:
             if not args:
                 raise ScenarioError([Problem("input", f"{said}: {kind} needs at least one "
                                                       f"goal, e.g. {kind} g3")])
-            out += [HumanInput(kind=kind, goal=g) for g in args]
+            out += [HumanInput.model_construct(kind=kind, goal=g) for g in args]
             typed += [f"{kind} {g}" for g in args]
             continue
         if len(args) != 2:
@@ -245,12 +259,13 @@ def parse_command(scenario: Scenario, line: str) -> list[HumanInput]:
         try:
             if kind == "x1":
                 cur = goals[gid].t_max if gid in goals else 0.0
-                out.append(HumanInput(kind="x1", goal=gid, t_max=parse_time(value, cur)))
+                out.append(HumanInput.model_construct(kind="x1", goal=gid,
+                                                      t_max=parse_time(value, cur)))
             else:
                 p = float(value)
                 if not math.isfinite(p):
                     raise ValueError(value)
-                out.append(HumanInput(kind="x4", goal=gid, min_success=p))
+                out.append(HumanInput.model_construct(kind="x4", goal=gid, min_success=p))
         except ValueError as e:
             text = str(e) if kind == "x1" else f"{value} is not a probability (0 to 1)"
             raise ScenarioError([Problem("input", f"{said}: {text}")]) from None
@@ -260,7 +275,8 @@ def parse_command(scenario: Scenario, line: str) -> list[HumanInput]:
     problems = check_inputs(scenario, out, typed)
     if problems:
         raise ScenarioError(problems)
-    return out
+    # check_inputs covers every rule of HumanInput: this validation passes
+    return [HumanInput(**i.model_dump(exclude_none=True)) for i in out]
 
 
 # ---------------------------------------------------------------------------

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import math
+
 import pytest
 
 from planner.presets import load_preset
@@ -69,9 +71,13 @@ def test_x4_sets_the_minimum_success(s):
     # g3's window opens at 11:09 (669 s) in the preset
     ([relax_deadline("g3", 60)], "inputs[0].t_max",
      "x1 g3 1:00: 1:00 is before the window opens at 11:09"),
-    ([set_min_success("g3", 1.5)], "inputs[0].min_success",
+    # values HumanInput refuses, unchecked as parse_command makes them first
+    ([HumanInput.model_construct(kind="x4", goal="g3", min_success=1.5)], "inputs[0].min_success",
      "x4 g3 1.5: 1.5 is not a probability (0 to 1)"),
-    ([set_min_success("g3", -0.1)], "inputs[0].min_success", "x4 g3 -0.1: -0.1 is not a probability"),
+    ([HumanInput.model_construct(kind="x4", goal="g3", min_success=-0.1)], "inputs[0].min_success",
+     "x4 g3 -0.1: -0.1 is not a probability"),
+    ([HumanInput.model_construct(kind="x1", goal="g3", t_max=1e8)], "inputs[0].t_max",
+     "x1 g3 1666666:40: 1666666:40 is after the latest deadline allowed, 183333:20"),
     ([require("g3"), allow_skip("g3")], "inputs", "x2 g3; x3 g3: g3 is forced both ways"),
     ([HumanInput(kind="x1", goal="g2")], "inputs[0].t_max", "x1 g2: x1 needs the new deadline"),
     ([HumanInput(kind="x4", goal="g2")], "inputs[0].min_success",
@@ -98,6 +104,10 @@ def test_bad_inputs_are_rejected_with_the_field_and_value(s, inputs, path, words
     ("x2 g1; x1 g1 25:00; x3 g1", "x2 g1; x3 g1: g1 is forced both ways"),
     ("x7 g1", "x7 g1: unknown input 'x7'; the inputs are x1, x2, x3 and x4"),
     ("x3", "x3: x3 needs at least one goal"),
+    # past the latest deadline the scenario allows (MAX_DEADLINE_S, 11,000,000 s)
+    ("x1 g4 100000000", "x1 g4 100000000: 1666666:40 is after the latest deadline allowed, 183333:20"),
+    ("x1 g4 +" + "9" * 20, "is after the latest deadline allowed, 183333:20"),
+    ("x1 g4 99999999:00", "x1 g4 99999999:00: 99999999:00 is after the latest deadline allowed"),
 ])
 def test_typed_inputs_are_answered_in_the_tables_language(s, line, message):
     assert s.goal("g4").t_min == 650  # 10:50
@@ -237,3 +247,53 @@ def test_approve_any_revision(s):
     assert h.approve({"cost": 2.0})["revision"] == 1
     with pytest.raises(ScenarioError, match="no revision 5"):
         h.approve({}, revision=5)
+
+
+def test_the_latest_deadline_allowed_is_accepted_and_one_second_more_is_not(s):
+    from planner.scenario import MAX_DEADLINE_S
+
+    assert parse_command(s, f"x1 g4 {MAX_DEADLINE_S:.0f}")[0].t_max == MAX_DEADLINE_S
+    with pytest.raises(ScenarioError) as e:
+        parse_command(s, f"x1 g4 {MAX_DEADLINE_S + 1:.0f}")
+    [p] = e.value.problems
+    assert p.path == "inputs[0].t_max" and "after the latest deadline allowed" in p.message
+
+
+@pytest.mark.parametrize("fields", [
+    {"kind": "x1", "goal": "g1", "t_max": "1000"},  # a string is not a number
+    {"kind": "x4", "goal": "g1", "min_success": True},  # nor is a bool
+    {"kind": "x1", "goal": "g1", "t_max": 1e308},
+    {"kind": "x1", "goal": "g1", "t_max": -1},
+    {"kind": "x1", "goal": "g1", "t_max": float("inf")},
+    {"kind": "x4", "goal": "g1", "min_success": 1.5},
+    {"kind": "x4", "goal": "g1", "min_success": -0.1},
+    {"kind": "x2", "goal": "  "},
+    {"kind": "x2", "goal": " g1"},
+    {"kind": "x2", "goal": ""},
+    {"kind": "x2", "goal": 1},
+    {"kind": "x5", "goal": "g1"},
+    {"kind": "x2", "goal": "g1", "note": "?"},
+])
+def test_a_human_input_is_strict_like_the_scenario(fields):
+    from pydantic import ValidationError
+
+    with pytest.raises(ValidationError):
+        HumanInput(**fields)
+    with pytest.raises(ValidationError):
+        HumanInput.model_validate_json(__import__("json").dumps(fields))
+
+
+def test_a_human_input_takes_json_numbers_and_describes_every_field():
+    assert HumanInput.model_validate_json('{"kind": "x1", "goal": "g4", "t_max": 1709}').t_max == 1709.0
+    assert HumanInput(kind="x4", goal="g4", min_success=1).min_success == 1.0
+    schema = HumanInput.model_json_schema()
+    assert [k for k, v in schema["properties"].items() if not v.get("description")] == []
+    t_max = schema["properties"]["t_max"]["anyOf"][0]
+    assert t_max["minimum"] == 0 and t_max["maximum"] == 11_000_000
+
+
+def test_parse_command_gives_validated_inputs(s):
+    # -0 is a probability; validated, it becomes 0.0 (no negative zero is kept)
+    [inp] = parse_command(s, "x4 g3 -0")
+    assert inp.min_success == 0.0 and math.copysign(1.0, inp.min_success) == 1.0
+    assert inp == HumanInput(kind="x4", goal="g3", min_success=0.0)
