@@ -1,0 +1,65 @@
+"""Settings from the environment (prefix ``FETCHWISE_``) or a ``.env`` file
+(api.md section 1).  Secrets never live in the repository: the secret key is
+generated once and kept in the data directory when it is not given."""
+
+from __future__ import annotations
+
+import secrets
+from functools import cached_property
+from pathlib import Path
+from typing import Optional
+
+from pydantic import Field
+from pydantic_settings import BaseSettings, SettingsConfigDict
+
+
+class Settings(BaseSettings):
+    model_config = SettingsConfigDict(env_prefix="FETCHWISE_", env_file=".env",
+                                      extra="ignore")
+
+    data_dir: Path = Field(Path("./var"), description="where the SQLite files and the key live")
+    database_url: Optional[str] = Field(None, description="SQLAlchemy URL of the database")
+    queue_url: Optional[str] = Field(None, description="huey storage: sqlite:///..., redis://..., "
+                                                       "or a postgresql URL")
+    host: str = "127.0.0.1"
+    port: int = 8000
+    secret_key: Optional[str] = Field(None, description="signs session cookies; generated once "
+                                                        "and kept in the data dir when unset")
+    admin_password: Optional[str] = Field(None, description="the first admin's password")
+    solve_time_limit: float = Field(60.0, gt=0, description="seconds per search of a job")
+    heartbeat_s: float = Field(5.0, gt=0)
+    stale_s: float = Field(30.0, gt=0)
+    workers: Optional[int] = Field(None, ge=1, description="processes for a review's re-solves")
+    max_body_bytes: int = 1 << 20
+    queue_name: str = "fetchwise"
+    huey_immediate: bool = Field(False, description="run jobs in the web process (tests only)")
+
+    def ensure_data_dir(self) -> Path:
+        self.data_dir.mkdir(parents=True, exist_ok=True)
+        return self.data_dir
+
+    @cached_property
+    def db_url(self) -> str:
+        if self.database_url:
+            return self.database_url
+        return f"sqlite:///{self.ensure_data_dir().resolve() / 'fetchwise.db'}"
+
+    @cached_property
+    def q_url(self) -> str:
+        if self.queue_url:
+            return self.queue_url
+        return f"sqlite:///{self.ensure_data_dir().resolve() / 'queue.db'}"
+
+    @cached_property
+    def key(self) -> str:
+        if self.secret_key:
+            return self.secret_key
+        path = self.ensure_data_dir() / "secret_key"
+        if not path.exists():
+            path.write_text(secrets.token_urlsafe(48))
+            path.chmod(0o600)
+        return path.read_text().strip()
+
+
+def get_settings() -> Settings:
+    return Settings()
