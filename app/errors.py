@@ -1,0 +1,164 @@
+"""The app's own errors and the handlers that turn every error under ``/api``
+into ``application/problem+json`` (RFC 9457; api.md section 3):
+``{"type", "title", "status", "detail", "errors": [{"loc", "msg"}]}``.
+
+Services raise :class:`AppError` (or a subclass); request validation errors
+and the planner's :class:`~planner.scenario.ScenarioError` become 422 with
+the same ``loc`` paths as the command line's messages
+(:func:`planner.scenario.format_loc`); anything else is a 500 whose
+traceback goes to the log, never to the client."""
+
+from __future__ import annotations
+
+import logging
+from typing import Any, Optional
+
+from fastapi import FastAPI, Request
+from fastapi.exceptions import RequestValidationError
+from fastapi.responses import JSONResponse
+from starlette.exceptions import HTTPException as StarletteHTTPException
+
+from planner.scenario import ScenarioError, format_loc
+
+log = logging.getLogger("fetchwise.app")
+
+PROBLEM = "application/problem+json"
+
+_TITLES = {400: "Bad request", 401: "Unauthorized", 403: "Forbidden", 404: "Not found",
+           405: "Method not allowed", 406: "Not acceptable", 409: "Conflict",
+           413: "Request body too large", 415: "Unsupported media type",
+           422: "Invalid input", 429: "Too many requests", 500: "Internal server error",
+           503: "Service unavailable"}
+
+
+def title_for(status: int) -> str:
+    return _TITLES.get(status, "Error")
+
+
+class AppError(Exception):
+    """An error a client can act on: status, title, detail and, where fields
+    are at fault, ``errors`` = [{"loc", "msg"}].  ``extra`` keys are added to
+    the problem document (e.g. ``current_revision`` of a stale base)."""
+
+    status: int = 400
+    title: Optional[str] = None
+
+    def __init__(self, detail: str = "", *, errors: Optional[list[dict]] = None,
+                 status: Optional[int] = None, title: Optional[str] = None,
+                 headers: Optional[dict[str, str]] = None, **extra: Any):
+        super().__init__(detail)
+        if status is not None:
+            self.status = status
+        self.title = title or self.title or title_for(self.status)
+        self.detail = detail
+        self.errors = list(errors) if errors else []
+        self.headers = headers or {}
+        self.extra = extra
+
+
+class Unauthorized(AppError):
+    status = 401
+    title = "Unauthorized"
+
+
+class Forbidden(AppError):
+    status = 403
+    title = "Forbidden"
+
+
+class NotFound(AppError):
+    status = 404
+    title = "Not found"
+
+
+class Conflict(AppError):
+    status = 409
+    title = "Conflict"
+
+
+class TooLarge(AppError):
+    status = 413
+    title = "Request body too large"
+
+
+class Invalid(AppError):
+    status = 422
+    title = "Invalid input"
+
+
+class RateLimited(AppError):
+    status = 429
+    title = "Too many requests"
+
+
+def invalid_from_scenario_error(err: ScenarioError, *, prefix: str = "",
+                                detail: str = "the scenario is invalid") -> Invalid:
+    """A 422 naming every problem of a ScenarioError, each path under ``prefix``
+    (e.g. "scenario" for a scenario posted inside a body)."""
+    errors = []
+    for p in err.problems:
+        loc = p.path
+        if prefix:
+            loc = f"{prefix}.{loc}" if loc and not loc.startswith("[") else f"{prefix}{loc}"
+        errors.append({"loc": loc, "msg": p.message})
+    return Invalid(detail, errors=errors)
+
+
+def problem(status: int, *, title: Optional[str] = None, detail: str = "",
+            errors: Optional[list[dict]] = None, headers: Optional[dict[str, str]] = None,
+            **extra: Any) -> JSONResponse:
+    body: dict[str, Any] = {"type": "about:blank", "title": title or title_for(status),
+                            "status": status, "detail": detail}
+    if errors:
+        body["errors"] = errors
+    body.update(extra)
+    return JSONResponse(body, status_code=status, media_type=PROBLEM, headers=headers)
+
+
+def request_loc(loc: tuple[Any, ...] | list[Any]) -> str:
+    """("body", "goals", 2, "t_max") -> "goals[2].t_max"; a query or path
+    parameter keeps its place: ("query", "limit") -> "query.limit"."""
+    parts = list(loc)
+    if parts and parts[0] == "body":
+        parts = parts[1:]
+    return format_loc(tuple(parts))
+
+
+def _validation_message(e: dict) -> str:
+    msg = str(e.get("msg", "invalid"))
+    if msg.startswith("Value error, "):
+        msg = msg[len("Value error, "):]
+    return msg
+
+
+def install_handlers(app: FastAPI) -> None:
+    """Register the problem+json handlers on ``app``."""
+
+    @app.exception_handler(AppError)
+    async def _app_error(request: Request, exc: AppError) -> JSONResponse:
+        return problem(exc.status, title=exc.title, detail=exc.detail, errors=exc.errors,
+                       headers=exc.headers or None, **exc.extra)
+
+    @app.exception_handler(ScenarioError)
+    async def _scenario_error(request: Request, exc: ScenarioError) -> JSONResponse:
+        err = invalid_from_scenario_error(exc)
+        return problem(422, title=err.title, detail=err.detail, errors=err.errors)
+
+    @app.exception_handler(RequestValidationError)
+    async def _validation(request: Request, exc: RequestValidationError) -> JSONResponse:
+        errors = [{"loc": request_loc(e.get("loc", ())), "msg": _validation_message(e)}
+                  for e in exc.errors()]
+        return problem(422, detail="the request is invalid", errors=errors)
+
+    @app.exception_handler(StarletteHTTPException)
+    async def _http(request: Request, exc: StarletteHTTPException) -> JSONResponse:
+        detail = exc.detail if isinstance(exc.detail, str) else ""
+        if detail == title_for(exc.status_code) or detail in ("Not Found", "Method Not Allowed"):
+            detail = ""
+        return problem(exc.status_code, detail=detail,
+                       headers=getattr(exc, "headers", None))
+
+    @app.exception_handler(Exception)
+    async def _internal(request: Request, exc: Exception) -> JSONResponse:
+        log.exception("unhandled error on %s %s", request.method, request.url.path)
+        return problem(500, detail="an internal error occurred; it has been logged")
