@@ -37,8 +37,8 @@ from typing import Any, Iterable, Optional, Sequence, TextIO
 
 import numpy as np
 
-from .dispatch import dispatch_document
 from .plan import Evaluation, Instance, PlanDiff, compare, evaluate, is_close, parse_actions, task_plan
+from .loop import Refinement
 from .presets import ASSIGNMENTS, load_preset, preset_names
 from .refine import KINDS, History, HumanInput, Revision, fmt_mmss, fmt_mmss_pair, parse_command
 from .review import Review, diverse_plans, pairwise, review
@@ -883,10 +883,11 @@ Commands:
 
 class RefineSession:
     """Reads one line at a time from ``stdin`` and writes the report to
-    ``text``; every input, undo or goto is a new revision, planned again on
-    the same world samples (a revision with the constraints of one already
-    planned reuses its review: the same constraints on the same samples
-    give the same plans).
+    ``text``: the text layer over a planner.loop.Refinement, which keeps the
+    revisions and plans them.  Every input, undo or goto is a new revision,
+    planned again on the same world samples (a revision with the constraints
+    of one already planned reuses its review: the same constraints on the
+    same samples give the same plans).
 
     When ``stdin`` is the terminal (and so is stdout) lines are read with
     the standard ``readline`` module: line editing and the session's
@@ -899,9 +900,7 @@ class RefineSession:
         self.stdin = stdin
         self.workers = workers
         self.time_limit = time_limit
-        self.history = History.start(inst.scenario)
-        self.insts: dict[int, Instance] = {}
-        self.reviews: dict[int, Review] = {}
+        self.loop = Refinement(inst)
         self.echo = stdin is not None and not _isatty(stdin)
         self.interactive = (stdin is not None and stdin is sys.stdin and _isatty(stdin)
                             and _isatty(sys.stdout))
@@ -938,32 +937,36 @@ class RefineSession:
         return self.stdin.readline() if self.stdin is not None else ""
 
     @property
+    def history(self) -> History:
+        return self.loop.history
+
+    @property
     def current(self) -> Revision:
-        return self.history.current
+        return self.loop.current
 
     @property
     def review(self) -> Review:
-        return self.reviews[self.current.number]
+        return self.loop.planned(self.current.number)
 
     def plan(self, rev: Revision) -> Review:
-        for n, rv in self.reviews.items():
-            if self.history.revisions[n].scenario == rev.scenario:
-                self.insts[rev.number] = self.insts[n]
-                self.reviews[rev.number] = rv
-                return rv
-        inst = self.inst0 if rev.number == 0 else self.inst0.with_scenario(rev.scenario)
+        rv = self.loop.planned(rev.number)
+        if rv is not None:
+            return rv
         bar = ProgressBar(self.text) if _isatty(self.text) else None
         with _Interrupt() as interrupt:  # Ctrl-C stops the review, then ends the session
-            rv = run_review(inst, workers=self.workers, time_limit=self.time_limit, bar=bar,
-                            interrupt=interrupt)
+            try:
+                rv = self.loop.review(rev.number, workers=self.workers,
+                                      time_limit=self.time_limit, callbacks=bar,
+                                      stop=Cancelled(interrupt.event.is_set))
+            finally:
+                if bar is not None:
+                    bar.close()
         if interrupt.event.is_set():
             raise KeyboardInterrupt
-        self.insts[rev.number] = inst
-        self.reviews[rev.number] = rv
         return rv
 
     def show(self, *, full: bool = False) -> None:
-        inst = self.insts[self.current.number]
+        inst = self.loop.instance(self.current.number)
         self.say(*review_lines(inst, self.review, full=full))
         if self.review.best is None:
             inf = self.review.result.infeasibility
@@ -1024,20 +1027,20 @@ class RefineSession:
                 if args:
                     self.say("  undo takes no arguments")
                     return
-                rev = self.history.undo()
+                rev = self.loop.change(undo=True)
             elif what == "goto":
                 if len(args) != 1 or not args[0].isdigit():
                     self.say(f"  goto takes one revision number, 0 to {before.number}")
                     return
-                rev = self.history.goto(int(args[0]))
+                rev = self.loop.change(goto=int(args[0]))
             else:
-                rev = self.history.add(parse_command(before.scenario, args[0]))
+                rev = self.loop.change(inputs=parse_command(before.scenario, args[0]))
         except ScenarioError as e:
             self.problems(e)
             return
         self.say(rev.describe(), "planning ...")
         rv = self.plan(rev)
-        old = self.reviews[before.number].diverse
+        old = self.loop.planned(before.number).diverse
         new = rv.diverse
         head = f"Best plan, revision {before.number} -> revision {rev.number}"
         if old and new:
@@ -1062,30 +1065,16 @@ class RefineSession:
                      "plan number (approve N K)")
             return None
         n = int(words[0]) if len(words) == 2 else last
-        if n > last:
-            self.say(f"  there is no revision {n}: the revisions are 0 to {last}")
-            return None
-        rv = self.reviews.get(n)
-        if rv is None:
-            self.say(f"  revision {n} was not planned: nothing to approve")
-            return None
-        if rv.best is None or not rv.diverse:
-            self.say(f"  revision {n} has no feasible plan: nothing to approve; "
-                     "undo, or give another input")
-            return None
         k = int(words[-1]) if words else 1
-        if not 1 <= k <= len(rv.diverse):
-            self.say(f"  there is no Plan {k}: revision {n} shows Plan 1 to {len(rv.diverse)}")
+        try:
+            approved = self.loop.approved(n, k, created_at=utc_timestamp(),
+                                          version=tool_version())
+        except ScenarioError as e:
+            self.say(*[f"  {p.message}" for p in e.problems])
             return None
-        plan = rv.diverse[k - 1]
-        inst = self.insts[n]
-        approved = dict(self.history.approve(plan.to_dict(), choice=k, revision=n))
-        approved["dispatch"] = dispatch_document(inst, plan, revision=n, choice=k,
-                                                 created_at=utc_timestamp(),
-                                                 version=tool_version())
-        approved["task_plan"] = approved["dispatch"]["robot"]["steps"]  # the same steps
+        plan = self.loop.planned(n).diverse[k - 1]
+        self.history.approved = approved
         doc = self.history.to_dict()
-        doc["approved"] = approved
         self.say(f"approved Plan {k} of revision {n}: cost {fmt_num(plan.cost)} = human "
                  f"{fmt_num(plan.human_cost)} + robot {fmt_num(plan.robot_cost)}", "")
         self.say(*dispatch_lines(approved["dispatch"]))
@@ -1094,7 +1083,7 @@ class RefineSession:
     def history_lines(self) -> list[str]:
         rows = []
         for rev in self.history.revisions:
-            rv = self.reviews.get(rev.number)
+            rv = self.loop.planned(rev.number)
             best = rv.diverse[0] if rv is not None and rv.diverse else None
             what = rev.describe().split(": ", 1)[-1]
             rows.append(["*" if rev.number == self.current.number else "", rev.number,

@@ -19,6 +19,7 @@ from pathlib import Path
 
 import pytest
 
+import planner.review
 from planner import cli
 from planner.cli import main
 from planner.plan import Instance, evaluate
@@ -112,13 +113,13 @@ def test_approve_k_is_the_current_revision(capsys, monkeypatch):
 
 def test_a_revision_with_known_constraints_reuses_their_review(capsys, monkeypatch):
     calls = []
-    real = cli.run_review
+    real = planner.review.review
 
     def counting(inst, **kw):
         calls.append(inst.scenario)
         return real(inst, **kw)
 
-    monkeypatch.setattr(cli, "run_review", counting)
+    monkeypatch.setattr(planner.review, "review", counting)
     rc, text, doc = refine(capsys, monkeypatch, "x2 g1", "goto 0", "undo", "x2 g1; x2 g1",
                            "history", "quit")
     assert rc == 0
