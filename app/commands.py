@@ -1,10 +1,230 @@
-"""``fetchwise serve | worker | db | admin``: not yet built."""
+"""The service's commands (api.md section 1):
+
+    fetchwise serve [--host H] [--port P]        the web app (uvicorn, app.main:create_app)
+    fetchwise worker [--processes K]             a huey consumer (process workers) + the reaper
+    fetchwise db upgrade                         alembic upgrade head
+    fetchwise admin create-user NAME --role R [--password-stdin]
+    fetchwise admin create-token NAME --role R   prints only the token
+
+Settings come from FETCHWISE_* (app/config.py).  Usage errors exit 2 with a
+message, as the planner's commands do.
+"""
 
 from __future__ import annotations
 
+import argparse
+import getpass
+import logging
+import os
 import sys
+from pathlib import Path
+from typing import Optional, Sequence
+
+EXIT_OK, EXIT_ERROR, EXIT_USAGE = 0, 1, 2
+# the BLAS/OpenMP pools are sized when numpy loads: one thread per process,
+# the parallelism is the worker processes and the review's re-solve pool
+THREAD_VARS = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS")
+ROOT = Path(__file__).resolve().parent.parent
 
 
-def main(args: list[str]) -> int:
-    sys.stderr.write(f"fetchwise {args[0]}: the web service is not built yet\n")
-    return 2
+def _positive_int(text: str) -> int:
+    try:
+        n = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a whole number, got {text!r}") from None
+    if n < 1:
+        raise argparse.ArgumentTypeError(f"must be at least 1, got {n}")
+    return n
+
+
+def _port(text: str) -> int:
+    n = _positive_int(text)
+    if n > 65535:
+        raise argparse.ArgumentTypeError(f"must be at most 65535, got {n}")
+    return n
+
+
+def make_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="fetchwise", description="Fetchwise web service commands.",
+                                epilog="Exit status: 0 success, 1 error, 2 usage.")
+    sub = p.add_subparsers(dest="command", metavar="COMMAND", required=True)
+
+    s = sub.add_parser("serve", help="the web app (uvicorn)")
+    s.add_argument("--host", help="default FETCHWISE_HOST (127.0.0.1)")
+    s.add_argument("--port", type=_port, help="default FETCHWISE_PORT (8000)")
+
+    w = sub.add_parser("worker", help="a job consumer (huey) and the reaper")
+    w.add_argument("--processes", type=_positive_int, default=1, metavar="K",
+                   help="worker processes (default 1); each review's re-solve pool gets "
+                        "cores / K processes unless FETCHWISE_WORKERS is set")
+    w.add_argument("--no-reaper", action="store_true",
+                   help="do not run the reaper in this worker")
+
+    d = sub.add_parser("db", help="the database")
+    dsub = d.add_subparsers(dest="db_command", metavar="SUBCOMMAND", required=True)
+    dsub.add_parser("upgrade", help="run the migrations (alembic upgrade head)")
+
+    a = sub.add_parser("admin", help="users and tokens")
+    asub = a.add_subparsers(dest="admin_command", metavar="SUBCOMMAND", required=True)
+    cu = asub.add_parser("create-user", help="a person who logs in")
+    cu.add_argument("name")
+    cu.add_argument("--role", required=True, choices=("operator", "mes", "admin"))
+    cu.add_argument("--password-stdin", action="store_true",
+                    help="read the password from standard input (else prompted)")
+    ct = asub.add_parser("create-token", help="a bearer token (printed once, stored hashed)")
+    ct.add_argument("name")
+    ct.add_argument("--role", required=True, choices=("operator", "mes", "admin"))
+    return p
+
+
+def main(args: Sequence[str]) -> int:
+    try:
+        ns = make_parser().parse_args(list(args))
+    except SystemExit as e:  # argparse: 2 on a usage error, 0 for --help
+        return int(e.code or 0)
+    from .config import Settings
+
+    settings = Settings()
+    if ns.command == "serve":
+        return cmd_serve(settings, host=ns.host, port=ns.port)
+    if ns.command == "worker":
+        return cmd_worker(settings, processes=ns.processes, reaper=not ns.no_reaper,
+                          argv=list(args))
+    if ns.command == "db":
+        return cmd_db_upgrade(settings)
+    if ns.admin_command == "create-user":
+        return cmd_create_user(settings, ns.name, ns.role, password_stdin=ns.password_stdin)
+    return cmd_create_token(settings, ns.name, ns.role)
+
+
+def _err(msg: str) -> None:
+    sys.stderr.write(f"fetchwise: {msg}\n")
+
+
+# ---------------------------------------------------------------------------
+
+
+def cmd_serve(settings, *, host: Optional[str], port: Optional[int]) -> int:
+    import uvicorn
+
+    uvicorn.run("app.main:create_app", factory=True, host=host or settings.host,
+                port=port or settings.port, proxy_headers=False, log_level="info")
+    return EXIT_OK
+
+
+def cmd_worker(settings, *, processes: int, reaper: bool, argv: list[str]) -> int:
+    if any(os.environ.get(v) != "1" for v in THREAD_VARS):
+        # numpy is loaded already (the planner's CLI imports it): start again
+        # with one BLAS/OpenMP thread per process
+        env = dict(os.environ, **{v: "1" for v in THREAD_VARS})
+        sys.stdout.flush()
+        sys.stderr.flush()
+        os.execve(sys.executable, [sys.executable, "-m", "app.cli", *argv], env)
+    if settings.workers is None:
+        # worker processes x pool size <= cores (architecture.md)
+        os.environ["FETCHWISE_WORKERS"] = str(max(1, (os.cpu_count() or 1) // processes))
+        from .config import Settings
+
+        settings = Settings()
+    logging.basicConfig(level=logging.INFO,
+                        format="%(asctime)s %(process)d %(name)s %(levelname)s %(message)s")
+    if settings.huey_immediate:
+        _err("FETCHWISE_HUEY_IMMEDIATE is set: there is no queue to consume")
+        return EXIT_USAGE
+    import multiprocessing
+
+    from .worker.queue import QueueURLError, get_tasks
+    from .worker.reaper import reaper_process_main
+
+    # the reaper is forked before the consumer starts any thread, and before
+    # this process opens the queue (a child must not share its connection)
+    reaper_proc = None
+    if reaper:
+        reaper_proc = multiprocessing.get_context("fork").Process(
+            target=reaper_process_main, args=(settings,), name="fetchwise-reaper", daemon=True)
+        reaper_proc.start()
+    try:
+        try:
+            tasks = get_tasks(settings)
+        except QueueURLError as e:
+            _err(str(e))
+            return EXIT_USAGE
+        consumer = tasks.huey.create_consumer(workers=processes, worker_type="process",
+                                              periodic=False, initial_delay=0.05,
+                                              backoff=1.2, max_delay=1.0,
+                                              check_worker_health=True, health_check_interval=5)
+        consumer.run()
+    finally:
+        if reaper_proc is not None and reaper_proc.is_alive():
+            reaper_proc.terminate()
+            reaper_proc.join(5)
+    return EXIT_OK
+
+
+def alembic_config(settings):
+    from alembic.config import Config
+
+    ini = ROOT / "alembic.ini"
+    cfg = Config(str(ini)) if ini.exists() else Config()
+    cfg.set_main_option("script_location", str(ROOT / "migrations"))
+    cfg.attributes["url"] = settings.db_url
+    return cfg
+
+
+def cmd_db_upgrade(settings) -> int:
+    from alembic import command
+
+    command.upgrade(alembic_config(settings), "head")
+    return EXIT_OK
+
+
+def _in_session(settings, fn):
+    from .db import make_engine, make_sessionmaker, session_scope
+    from .errors import AppError
+
+    engine = make_engine(settings.db_url)
+    try:
+        with session_scope(make_sessionmaker(engine)) as db:
+            return fn(db)
+    except AppError as e:
+        details = "; ".join(f"{x['loc']}: {x['msg']}" for x in e.errors)
+        _err(f"{e.detail}" + (f" ({details})" if details else ""))
+        return None
+    finally:
+        engine.dispose()
+
+
+def cmd_create_user(settings, name: str, role: str, *, password_stdin: bool) -> int:
+    from .auth import service as auth
+
+    if password_stdin:
+        password = sys.stdin.readline().rstrip("\r\n")
+    else:
+        try:
+            password = getpass.getpass(f"password for {name}: ")
+            again = getpass.getpass("again: ")
+        except (EOFError, KeyboardInterrupt):
+            _err("no password given")
+            return EXIT_USAGE
+        if password != again:
+            _err("the passwords differ")
+            return EXIT_USAGE
+    if not password:
+        _err("an empty password")
+        return EXIT_USAGE
+    user = _in_session(settings, lambda db: auth.create_user(db=db, name=name, role=role,
+                                                             password=password).name)
+    if user is None:
+        return EXIT_USAGE
+    sys.stderr.write(f"created user {user} ({role})\n")
+    return EXIT_OK
+
+
+def cmd_create_token(settings, name: str, role: str) -> int:
+    from .auth import service as auth
+
+    secret = _in_session(settings, lambda db: auth.create_token(db=db, name=name, role=role)[1])
+    if secret is None:
+        return EXIT_USAGE
+    sys.stdout.write(secret + "\n")
+    return EXIT_OK

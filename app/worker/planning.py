@@ -1,0 +1,269 @@
+"""The planning job: what a worker does with a job id.
+
+1. Claim the job (queued -> running, one conditional UPDATE; the attempt
+   number it returns fences every later write of this run).
+2. A revision planned before (its own stored review, or another revision of
+   the session with the same scenario_hash) is copied, not planned again.
+3. Otherwise plan ``planner.review.review`` on revision 0's samples, with a
+   heartbeat thread, throttled progress, and a stop criterion that polls
+   ``cancel_requested`` (at most every 0.5 s) and notices a lost claim.
+4. Store the whole review in ONE transaction together with the final
+   transition (succeeded, or cancelled with the best plan so far); a failure
+   is stored as the job's error.  A KeyboardInterrupt (huey's reaction to
+   SIGTERM) puts the job back to queued at once.
+"""
+
+from __future__ import annotations
+
+import logging
+import os
+import threading
+import time
+from functools import lru_cache
+from typing import Any, Optional
+
+from sqlalchemy import delete, select, update
+from sqlalchemy.exc import IntegrityError
+from sqlalchemy.orm import Session, sessionmaker
+
+from planner.review import review
+from planner.search.stop import Callbacks, Cancelled, Progress
+
+from .. import convert
+from ..config import Settings
+from ..db import make_engine, make_sessionmaker, session_scope, utcnow
+from ..jobs import service as jobs
+from ..jobs.models import Job
+from ..sessions.models import PlanningSession, PlanRow, ReviewDoc, Revision, SensitivityRowDB
+
+log = logging.getLogger("fetchwise.worker")
+
+PROGRESS_EVERY_S = 1.0  # at most one progress write a second
+CANCEL_POLL_S = 0.5  # cancel_requested read at most every half second
+
+
+@lru_cache(maxsize=None)
+def _factory(url: str, pid: int) -> sessionmaker[Session]:
+    # one engine per database URL and process: a forked worker never uses
+    # its parent's connections
+    return make_sessionmaker(make_engine(url))
+
+
+def session_factory(settings: Settings) -> sessionmaker[Session]:
+    return _factory(settings.db_url, os.getpid())
+
+
+def review_workers(settings: Settings) -> int:
+    return settings.workers or 1
+
+
+# ---------------------------------------------------------------------------
+
+
+class _Run:
+    """One attempt of one job: heartbeat, throttled progress, cancel poll."""
+
+    def __init__(self, factory: sessionmaker[Session], job_id: int, attempt: int,
+                 settings: Settings):
+        self.factory = factory
+        self.job_id = job_id
+        self.attempt = attempt
+        self.settings = settings
+        self.lost = threading.Event()  # the row is no longer ours (reaped)
+        self.done = threading.Event()
+        self.progress: Optional[dict[str, Any]] = None
+        self._last_write = 0.0
+        self._last_poll = 0.0
+        self._cancel = False
+        self._beat = threading.Thread(target=self._heartbeat, name=f"heartbeat-{job_id}",
+                                      daemon=True)
+
+    # the heartbeat thread: proves the worker is alive even while the main
+    # thread waits on the pool or a long step
+    def _heartbeat(self) -> None:
+        while not self.done.wait(self.settings.heartbeat_s):
+            self._write(progress=None)
+
+    def _write(self, progress: Optional[dict]) -> None:
+        try:
+            with session_scope(self.factory) as db:
+                if not jobs.heartbeat(db=db, job_id=self.job_id, attempt=self.attempt,
+                                      progress=progress):
+                    self.lost.set()
+        except Exception:  # a busy database must not kill the run
+            log.exception("job %s: heartbeat failed", self.job_id)
+
+    def start(self) -> None:
+        self._beat.start()
+
+    def stop(self) -> None:
+        self.done.set()
+        self._beat.join(timeout=5)
+
+    # the stop criterion
+    def cancelled(self) -> bool:
+        if self.lost.is_set():
+            return True
+        now = time.monotonic()
+        if now - self._last_poll >= CANCEL_POLL_S:
+            self._last_poll = now
+            try:
+                with session_scope(self.factory) as db:
+                    self._cancel = jobs.cancel_requested(db=db, job_id=self.job_id)
+            except Exception:
+                log.exception("job %s: cancel poll failed", self.job_id)
+        return self._cancel
+
+    # the progress callback
+    def on_progress(self, p: Progress) -> None:
+        self.progress = {"phase": p.phase, "nodes": p.nodes, "elapsed_s": round(p.elapsed_s, 3),
+                         "incumbent_cost": p.incumbent, "lower_bound": p.lower_bound,
+                         "gap": p.gap, "tasks_done": p.tasks_done, "tasks_total": p.tasks_total}
+        now = time.monotonic()
+        if now - self._last_write >= PROGRESS_EVERY_S:
+            self._last_write = now
+            self._write(progress=convert.json_safe(self.progress))
+
+
+class _ProgressCallbacks(Callbacks):
+    def __init__(self, run: _Run):
+        self.run = run
+
+    def on_progress(self, progress: Progress) -> None:
+        self.run.on_progress(progress)
+
+
+# ---------------------------------------------------------------------------
+
+
+def run_plan_job(job_id: int, *, settings: Settings) -> str:
+    """Run job ``job_id``; returns what happened (for logs and tests):
+    "not-claimed", "succeeded", "reused", "cancelled", "failed", "lost"."""
+    factory = session_factory(settings)
+    with session_scope(factory) as db:
+        attempt = jobs.claim(db=db, job_id=job_id)
+    if attempt is None:
+        return "not-claimed"
+    log.info("job %s: attempt %s", job_id, attempt)
+    try:
+        return _plan(factory, job_id, attempt, settings)
+    except KeyboardInterrupt:
+        # SIGTERM (huey raises KeyboardInterrupt in the task): give it back now
+        with session_scope(factory) as db:
+            jobs.requeue(db=db, job_id=job_id, attempt=attempt)
+        log.warning("job %s: interrupted, back in the queue", job_id)
+        raise
+    except Exception as exc:
+        log.exception("job %s failed", job_id)
+        _fail(factory, job_id, attempt, f"{type(exc).__name__}: {exc}")
+        return "failed"
+
+
+def _plan(factory: sessionmaker[Session], job_id: int, attempt: int, settings: Settings) -> str:
+    with session_scope(factory) as db:
+        job = db.get(Job, job_id)
+        rev = db.get(Revision, job.revision_id)
+        sess = db.get(PlanningSession, job.session_id)
+        session_scenario, rev_scenario = sess.scenario, rev.scenario
+        rev_id, rev_number, rev_hash = rev.id, rev.number, rev.scenario_hash
+        if _reuse(db, job_id, attempt, rev, sess):
+            return "reused"
+
+    inst = convert.revision_instance(session_scenario, rev_scenario)
+    run = _Run(factory, job_id, attempt, settings)
+    run.start()
+    try:
+        rv = review(inst, workers=review_workers(settings), time_limit=settings.solve_time_limit,
+                    stop=Cancelled(run.cancelled), callbacks=_ProgressCallbacks(run))
+    finally:
+        run.stop()
+    if run.lost.is_set():
+        return "lost"
+
+    cancelled = rv.result.status.value == "cancelled"
+    planned_at = utcnow()
+    with session_scope(factory) as db:
+        status = "cancelled" if cancelled else "succeeded"
+        if not jobs.finish(db=db, job_id=job_id, attempt=attempt, status=status,
+                           progress=convert.json_safe(run.progress) if run.progress else None):
+            db.rollback()
+            return "lost"
+        if rv.best is None and cancelled:
+            _session_status(db, sess_id=job_session(db, job_id), number=rev_number,
+                            status="failed")
+            return "cancelled"
+        doc, plans, sens = convert.review_rows(rv, inst, revision_id=rev_id,
+                                               revision_number=rev_number, planned_at=planned_at,
+                                               scenario_hash=rev_hash)
+        _replace_rows(db, rev_id, doc, plans, sens)
+        _session_status(db, sess_id=job_session(db, job_id), number=rev_number,
+                        status=convert.session_status_for(doc.status, rv.best is not None))
+    return status
+
+
+def job_session(db: Session, job_id: int) -> int:
+    return db.execute(select(Job.session_id).where(Job.id == job_id)).scalar_one()
+
+
+def _reuse(db: Session, job_id: int, attempt: int, rev: Revision, sess: PlanningSession) -> bool:
+    """Finish the job from a stored result when there is one: the revision's
+    own complete review (the job ran before), or that of another revision of
+    the session with the same scenario.  Part of the caller's transaction."""
+    own = db.execute(select(ReviewDoc).where(ReviewDoc.revision_id == rev.id)).scalar_one_or_none()
+    if own is not None and own.status != "cancelled":
+        doc = own
+    else:
+        doc = db.execute(
+            select(ReviewDoc).join(Revision, Revision.id == ReviewDoc.revision_id)
+            .where(Revision.session_id == sess.id, Revision.id != rev.id,
+                   ReviewDoc.scenario_hash == rev.scenario_hash,
+                   ReviewDoc.status != "cancelled")
+            .order_by(ReviewDoc.id).limit(1)).scalar_one_or_none()
+        if doc is None:
+            return False
+    if not jobs.finish(db=db, job_id=job_id, attempt=attempt, status="succeeded"):
+        return True  # not ours any more; nothing to store
+    if doc.revision_id != rev.id:
+        plans = db.execute(select(PlanRow).where(PlanRow.revision_id == doc.revision_id)
+                           .order_by(PlanRow.k)).scalars().all()
+        sens = db.execute(select(SensitivityRowDB)
+                          .where(SensitivityRowDB.revision_id == doc.revision_id)
+                          .order_by(SensitivityRowDB.id)).scalars().all()
+        new = convert.copy_rows(doc, list(plans), list(sens), revision_id=rev.id,
+                                revision_number=rev.number)
+        _replace_rows(db, rev.id, *new)
+    _session_status(db, sess_id=sess.id, number=rev.number,
+                    status=convert.session_status_for(doc.status, bool(doc.document.get("best"))))
+    return True
+
+
+def _replace_rows(db: Session, revision_id: int, doc: ReviewDoc, plans: list[PlanRow],
+                  sens: list[SensitivityRowDB]) -> None:
+    # a cancelled run's partial review is replaced by the complete one
+    for model in (PlanRow, SensitivityRowDB, ReviewDoc):
+        db.execute(delete(model).where(model.revision_id == revision_id))
+    db.add(doc)
+    db.add_all(plans)
+    db.add_all(sens)
+    db.flush()
+
+
+def _session_status(db: Session, *, sess_id: int, number: int, status: str) -> None:
+    """The session's status after its current revision was planned (never
+    over an approval, never for a revision that is no longer current)."""
+    db.execute(update(PlanningSession)
+               .where(PlanningSession.id == sess_id, PlanningSession.status != "approved",
+                      PlanningSession.current_revision == number)
+               .values(status=status, updated_at=utcnow()))
+
+
+def _fail(factory: sessionmaker[Session], job_id: int, attempt: int, error: str) -> None:
+    try:
+        with session_scope(factory) as db:
+            if jobs.finish(db=db, job_id=job_id, attempt=attempt, status="failed",
+                           error=error[:4000]):
+                job = db.get(Job, job_id)
+                _session_status(db, sess_id=job.session_id, number=job.revision,
+                                status="failed")
+    except IntegrityError:  # pragma: no cover
+        log.exception("job %s: could not store its failure", job_id)
