@@ -355,6 +355,9 @@ def approve(*, db: Session, principal: Principal, session: PlanningSession, revi
                                                f"{len(dispatches)}"}])
     d = dispatches[choice - 1]
     now = utcnow()
+    # stored at the precision it is shown (ms), so that ?since=<approved_at>
+    # of the last approval read never returns it again
+    now = now.replace(microsecond=now.microsecond // 1000 * 1000)
     document = {"session": session.id, "revision": revision, "choice": choice,
                 "plan": d.get("plan"), "task_plan": d["robot"]["steps"],
                 "person_goals": d["person"]["goals"], "source": d["source"],

@@ -12,7 +12,8 @@ from planner import presets
 
 class WorkcellCreate(BaseModel):
     model_config = ConfigDict(extra="forbid", json_schema_extra={"examples": [
-        {**presets.workcell(), "name": "case-study workcell"}]})
+        {**presets.workcell(), "name": "case-study workcell",
+         "items": presets.preset_document("case-mixed")["items"]}]})
 
     name: str = Field(min_length=1, max_length=200)
     floor: Any = None
