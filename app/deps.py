@@ -14,7 +14,7 @@ import time
 from collections import defaultdict, deque
 from typing import Annotated, Callable, Iterator, Optional
 
-from fastapi import Depends, Request
+from fastapi import Depends, Path, Request
 from fastapi.security import HTTPAuthorizationCredentials, HTTPBearer
 from sqlalchemy.orm import Session
 
@@ -30,6 +30,10 @@ __all__ = ["Principal", "get_db", "get_settings", "SessionDep", "SettingsDep", "
            "RateLimiter", "READ", "WRITE_SESSIONS", "OPERATE", "ADMIN", "MES_WRITE"]
 
 # roles of api.md section 2
+# ids and numbers in paths, queries and bodies: within a database integer
+MAX_ID = 2**31 - 1
+IdPath = Annotated[int, Path(ge=0, le=MAX_ID)]
+
 READ = ("operator", "mes", "admin")            # read everything, create sessions
 WRITE_SESSIONS = READ
 MES_WRITE = ("mes", "admin")                   # create workcells
@@ -170,21 +174,21 @@ Admin = Annotated[Principal, Depends(require(*ADMIN))]
 
 # lookup-or-404 (after the credentials: no 404 tells a stranger what exists) ---
 
-def session_or_404(session_id: int, db: SessionDep, _who: PrincipalDep) -> PlanningSession:
+def session_or_404(session_id: IdPath, db: SessionDep, _who: PrincipalDep) -> PlanningSession:
     row = db.get(PlanningSession, session_id)
     if row is None:
         raise NotFound(f"no session {session_id}")
     return row
 
 
-def workcell_or_404(workcell_id: int, db: SessionDep, _who: PrincipalDep) -> Workcell:
+def workcell_or_404(workcell_id: IdPath, db: SessionDep, _who: PrincipalDep) -> Workcell:
     row = db.get(Workcell, workcell_id)
     if row is None:
         raise NotFound(f"no workcell {workcell_id}")
     return row
 
 
-def job_or_404(job_id: int, db: SessionDep, _who: PrincipalDep) -> Job:
+def job_or_404(job_id: IdPath, db: SessionDep, _who: PrincipalDep) -> Job:
     row = db.get(Job, job_id)
     if row is None:
         raise NotFound(f"no job {job_id}")

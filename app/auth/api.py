@@ -6,7 +6,7 @@ from typing import Any
 
 from fastapi import APIRouter, Response
 
-from ..deps import Admin, SessionDep
+from ..deps import Admin, IdPath, SessionDep
 from ..errors import NotFound
 from . import service
 from .models import User
@@ -32,7 +32,7 @@ def create_user(who: Admin, body: UserCreate, db: SessionDep,
 
 
 @router.patch("/users/{user_id}", summary="Change a person's role, password or activity")
-def update_user(who: Admin, user_id: int, body: UserUpdate, db: SessionDep) -> dict[str, Any]:
+def update_user(who: Admin, user_id: IdPath, body: UserUpdate, db: SessionDep) -> dict[str, Any]:
     user = db.get(User, user_id)
     if user is None:
         raise NotFound(f"no user {user_id}")
@@ -65,7 +65,7 @@ def create_token(who: Admin, body: TokenCreate, db: SessionDep,
 
 
 @router.delete("/tokens/{token_id}", status_code=204, summary="Revoke a token")
-def revoke_token(who: Admin, token_id: int, db: SessionDep) -> Response:
+def revoke_token(who: Admin, token_id: IdPath, db: SessionDep) -> Response:
     token = service.revoke_token(db=db, token_id=token_id)
     service.audit(db=db, actor=who.actor, action="token.revoke",
                   detail={"token": token.id, "name": token.name})

@@ -8,7 +8,7 @@ from typing import Annotated, Any, Literal, Optional
 from fastapi import APIRouter, Query
 from fastapi.responses import Response
 
-from ..deps import Admin, SessionDep
+from ..deps import MAX_ID, Admin, SessionDep
 from . import service
 
 router = APIRouter(tags=["admin"])
@@ -17,7 +17,7 @@ router = APIRouter(tags=["admin"])
 @router.get("/history", summary="Every revision and approval of every session",
             responses={200: {"content": {"text/csv": {}}}})
 def get_history(who: Admin, db: SessionDep,
-                session: Annotated[Optional[int], Query()] = None,
+                session: Annotated[Optional[int], Query(ge=0, le=MAX_ID)] = None,
                 user: Annotated[Optional[str], Query(max_length=120)] = None,
                 since: Annotated[Optional[datetime], Query()] = None,
                 until: Annotated[Optional[datetime], Query()] = None,

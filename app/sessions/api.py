@@ -6,17 +6,17 @@ from __future__ import annotations
 from datetime import datetime
 from typing import Annotated, Any, Optional
 
-from fastapi import APIRouter, Header, Query, Response
+from fastapi import APIRouter, Depends, Header, Query, Response
 from fastapi.responses import JSONResponse
 
-from ..deps import Operator, Reader, SessionDep, SessionRowDep, SettingsDep, WRITE_SESSIONS, require
+from ..deps import (MAX_ID, WRITE_SESSIONS, IdPath, Operator, Reader, SessionDep, SessionRowDep,
+                    SettingsDep, require)
+from ..auth.service import Principal
 from ..jobs.service import job_dict
 from . import service
 from .schemas import (ApprovalOut, ApproveBody, RevisionCreate, RevisionOut, SessionCreate,
                       SessionOut, SessionPage)
 
-from fastapi import Depends
-from ..auth.service import Principal
 
 router = APIRouter(tags=["sessions"])
 Creator = Annotated[Principal, Depends(require(*WRITE_SESSIONS))]
@@ -58,7 +58,7 @@ def get_session(who: Reader, session: SessionRowDep):
 @router.get("/sessions/{session_id}/scenario", summary="The full scenario of a revision "
             "(default: the current one)")
 def get_scenario(who: Reader, session: SessionRowDep, db: SessionDep,
-                 revision: Annotated[Optional[int], Query(ge=0)] = None) -> dict[str, Any]:
+                 revision: Annotated[Optional[int], Query(ge=0, le=MAX_ID)] = None) -> dict[str, Any]:
     return service.scenario_of(db=db, session=session, revision=revision)
 
 
@@ -84,7 +84,7 @@ def add_revision(who: Operator, session: SessionRowDep, body: RevisionCreate,
 
 @router.get("/sessions/{session_id}/revisions/{number}", response_model=RevisionOut,
             summary="A revision")
-def get_revision(who: Reader, session: SessionRowDep, number: int, db: SessionDep):
+def get_revision(who: Reader, session: SessionRowDep, number: IdPath, db: SessionDep):
     return service.revision_dict(db, service.revision_row(db=db, session=session,
                                                           number=number))
 
@@ -92,7 +92,7 @@ def get_revision(who: Reader, session: SessionRowDep, number: int, db: SessionDe
 @router.get("/sessions/{session_id}/revisions/{number}/review",
             summary="The review (the keys of `fetchwise review --json` plus revision)",
             responses=_PLANNING)
-def get_review(who: Reader, session: SessionRowDep, number: int, db: SessionDep) -> Any:
+def get_review(who: Reader, session: SessionRowDep, number: IdPath, db: SessionDep) -> Any:
     doc, job = service.review_of(db=db, session=session, number=number)
     if doc is None:
         return JSONResponse({"job": job_dict(job) if job is not None else None},
@@ -102,7 +102,7 @@ def get_review(who: Reader, session: SessionRowDep, number: int, db: SessionDep)
 
 @router.get("/sessions/{session_id}/revisions/{number}/plans/{k}/task-plan",
             summary="The steps of diverse plan k (1-based)", responses=_PLANNING)
-def get_task_plan(who: Reader, session: SessionRowDep, number: int, k: int,
+def get_task_plan(who: Reader, session: SessionRowDep, number: IdPath, k: IdPath,
                   db: SessionDep) -> Any:
     doc, job = service.review_of(db=db, session=session, number=number)
     if doc is None:

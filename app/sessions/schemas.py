@@ -6,6 +6,8 @@ from typing import Any, Optional
 
 from pydantic import BaseModel, ConfigDict, Field
 
+MAX_ID = 2**31 - 1
+
 _INPUT_EXAMPLES = [{"kind": "x1", "goal": "g4", "t_max": 1709}, {"kind": "x2", "goal": "g3"},
                    {"kind": "x3", "goal": "g6"}, {"kind": "x4", "goal": "g3", "min_success": 0.9}]
 
@@ -23,7 +25,7 @@ class SessionCreate(BaseModel):
 
     scenario: Optional[dict[str, Any]] = Field(None, description="a full scenario document")
     preset: Optional[str] = Field(None, description="a preset's name (GET /api/v1/presets)")
-    workcell: Optional[int] = Field(None, description="a stored workcell's id")
+    workcell: Optional[int] = Field(None, ge=0, le=MAX_ID, description="a stored workcell's id")
     goals: Optional[list[Any]] = Field(None, description="the goals, with a workcell")
     constraints: Optional[dict[str, Any]] = Field(None, description="the constraints, "
                                                   "with a workcell")
@@ -40,12 +42,12 @@ class RevisionCreate(BaseModel):
         {"base": 2, "revert_to": 0},
     ]})
 
-    base: int = Field(description="the revision the change is made on: the current one")
+    base: int = Field(ge=0, le=MAX_ID, description="the revision the change is made on: the current one")
     inputs: Optional[list[Any]] = Field(None, description="human inputs: x1 relax a "
                                         "deadline, x2 require, x3 allow skip, x4 min success",
                                         json_schema_extra={"examples": [_INPUT_EXAMPLES]})
     undo: Optional[bool] = Field(None, description="undo the last change still in effect")
-    revert_to: Optional[int] = Field(None, description="the constraints of revision K")
+    revert_to: Optional[int] = Field(None, ge=0, le=MAX_ID, description="the constraints of revision K")
     note: Optional[str] = Field(None, max_length=2000, description="stored as given")
 
 
@@ -53,8 +55,8 @@ class ApproveBody(BaseModel):
     model_config = ConfigDict(extra="forbid",
                               json_schema_extra={"examples": [{"revision": 0, "choice": 1}]})
 
-    revision: int = Field(description="the current revision")
-    choice: int = Field(description="the diverse plan, 1-based")
+    revision: int = Field(ge=0, le=MAX_ID, description="the current revision")
+    choice: int = Field(ge=1, le=1000, description="the diverse plan, 1-based")
 
 
 class _Open(BaseModel):
