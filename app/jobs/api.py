@@ -1,4 +1,4 @@
-"""Jobs: GET /api/v1/jobs/{id} (polling), /events (SSE), cancel, retry."""
+"""The jobs API (api.md section 4): a job, its live events, cancel, retry."""
 
 from __future__ import annotations
 
@@ -6,70 +6,75 @@ import asyncio
 import json
 from typing import Any, AsyncIterator
 
+import anyio
 from fastapi import APIRouter, Request
-from fastapi.responses import JSONResponse
-from sse_starlette import EventSourceResponse, ServerSentEvent
+from sse_starlette.sse import EventSourceResponse
 
-from ..deps import JobDep, Operator, Reader, SessionDep, SettingsDep
-from ..auth.service import audit
+from ..deps import IdPath, JobDep, Operator, Reader, SessionDep, SettingsDep
+from ..errors import NotFound
 from . import service
 from .models import Job
+from .schemas import JobOut
 
-router = APIRouter(prefix="/jobs", tags=["jobs"])
+router = APIRouter(tags=["jobs"])
+EVENTS_POLL_S = 0.5
 
-POLL_S = 0.5
 
-
-@router.get("/{job_id}", summary="A job (JOB): status, attempts, progress, error")
-def get_job(who: Reader, job: JobDep) -> dict[str, Any]:
+@router.get("/jobs/{job_id}", response_model=JobOut, summary="A planning job (JOB)")
+def get_job(who: Reader, job: JobDep) -> Any:
     return service.job_dict(job)
 
 
-@router.get("/{job_id}/events", summary="Server-sent events: `progress` (data: JOB) while "
-            "the job changes, then `done`",
-            responses={200: {"content": {"text/event-stream": {}}}})
-async def job_events(who: Reader, job: JobDep, request: Request) -> EventSourceResponse:
+@router.get("/jobs/{job_id}/events", summary="The job's progress as server-sent events",
+            response_class=EventSourceResponse,
+            responses={200: {"content": {"text/event-stream": {}},
+                             "description": "\"progress\" events (data: JOB) while it changes, "
+                                            "then one \"done\" event (data: JOB)"}})
+async def job_events(who: Reader, job_id: IdPath, request: Request) -> EventSourceResponse:
     factory = request.app.state.sessionmaker
-    job_id = job.id
 
-    def read() -> dict[str, Any]:
+    def read() -> dict | None:
         with factory() as db:
-            row = db.get(Job, job_id)
-            return service.job_dict(row)
+            job = db.get(Job, job_id)
+            return service.job_dict(job) if job is not None else None
 
-    async def events() -> AsyncIterator[ServerSentEvent]:
+    first = await anyio.to_thread.run_sync(read)
+    if first is None:
+        raise NotFound(f"no job {job_id}")
+
+    async def events() -> AsyncIterator[dict]:
         last = None
+        current = first
         while True:
-            d = await asyncio.to_thread(read)
-            text = json.dumps(d, sort_keys=True)
-            if text != last:
-                yield ServerSentEvent(data=text, event="progress")
-                last = text
-            if d["status"] in service.TERMINAL:
-                yield ServerSentEvent(data=text, event="done")
+            if current is None:
                 return
+            if current != last:
+                last = current
+                done = current["status"] in service.TERMINAL
+                yield {"event": "done" if done else "progress", "data": json.dumps(current)}
+                if done:
+                    return
             if await request.is_disconnected():
                 return
-            await asyncio.sleep(POLL_S)
+            await asyncio.sleep(EVENTS_POLL_S)
+            current = await anyio.to_thread.run_sync(read)
 
     return EventSourceResponse(events(), ping=15)
 
 
-@router.post("/{job_id}/cancel", status_code=202, summary="Ask the job to stop (it keeps "
-             "the best plan found so far)")
-def cancel_job(who: Operator, job: JobDep, db: SessionDep) -> JSONResponse:
+@router.post("/jobs/{job_id}/cancel", status_code=202, response_model=JobOut,
+             summary="Ask the job to stop; its search keeps the best plan so far")
+def cancel_job(who: Operator, job: JobDep, db: SessionDep) -> Any:
     job = service.request_cancel(db=db, job=job)
-    audit(db=db, actor=who.actor, action="job.cancel", session_id=job.session_id,
-          detail={"job": job.id, "revision": job.revision})
     db.commit()
-    return JSONResponse(service.job_dict(job), status_code=202)
+    return service.job_dict(job)
 
 
-@router.post("/{job_id}/retry", status_code=202, summary="Queue a failed or cancelled job "
-             "again", responses={409: {"description": "the job is not failed or cancelled"}})
-def retry_job(who: Operator, job: JobDep, db: SessionDep, settings: SettingsDep) -> JSONResponse:
+@router.post("/jobs/{job_id}/retry", status_code=202, response_model=JobOut,
+             summary="Queue a failed or cancelled job again",
+             responses={409: {"description": "the job is not failed or cancelled"}})
+def retry_job(who: Operator, job: JobDep, db: SessionDep, settings: SettingsDep) -> Any:
     job = service.retry(db=db, job=job, settings=settings)
-    audit(db=db, actor=who.actor, action="job.retry", session_id=job.session_id,
-          detail={"job": job.id, "revision": job.revision})
     db.commit()
-    return JSONResponse(service.job_dict(job), status_code=202)
+    db.refresh(job)
+    return service.job_dict(job)

@@ -98,3 +98,12 @@ def pending_job_ids(tasks: Tasks) -> set[int]:
         if getattr(t, "name", None) == "plan_job" and t.args:
             ids.add(int(t.args[0]))
     return ids
+
+
+def ping(settings: Settings) -> bool:
+    """The queue answers (for /readyz): its length can be read."""
+    tasks = get_tasks(settings)
+    if tasks.huey.immediate:
+        return True
+    tasks.huey.pending_count()
+    return True
