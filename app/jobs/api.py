@@ -10,6 +10,7 @@ import anyio
 from fastapi import APIRouter, Request
 from sse_starlette.sse import EventSourceResponse
 
+from ..auth.service import audit
 from ..deps import IdPath, JobDep, Operator, Reader, SessionDep, SettingsDep
 from ..errors import NotFound
 from . import service
@@ -66,6 +67,8 @@ async def job_events(who: Reader, job_id: IdPath, request: Request) -> EventSour
              summary="Ask the job to stop; its search keeps the best plan so far")
 def cancel_job(who: Operator, job: JobDep, db: SessionDep) -> Any:
     job = service.request_cancel(db=db, job=job)
+    audit(db=db, actor=who.actor, action="job.cancel", session_id=job.session_id,
+          detail={"job": job.id, "revision": job.revision})
     db.commit()
     return service.job_dict(job)
 
@@ -75,6 +78,8 @@ def cancel_job(who: Operator, job: JobDep, db: SessionDep) -> Any:
              responses={409: {"description": "the job is not failed or cancelled"}})
 def retry_job(who: Operator, job: JobDep, db: SessionDep, settings: SettingsDep) -> Any:
     job = service.retry(db=db, job=job, settings=settings)
+    audit(db=db, actor=who.actor, action="job.retry", session_id=job.session_id,
+          detail={"job": job.id, "revision": job.revision})
     db.commit()
     db.refresh(job)
     return service.job_dict(job)

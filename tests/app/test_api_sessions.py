@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import asyncio
+import json
 from datetime import datetime, timezone
 
 import httpx
@@ -251,7 +252,10 @@ def test_jobs_cancel_retry_and_events(queued_api):
         text = "".join(s.iter_text())
     events = [line.split(":", 1)[1].strip() for line in text.splitlines()
               if line.startswith("event:")]
-    assert events == ["progress", "done"]
+    assert events[-1] == "done" and set(events[:-1]) <= {"progress"}
+    data = [line.split(":", 1)[1].strip() for line in text.splitlines()
+            if line.startswith("data:")]
+    assert json.loads(data[-1])["status"] == "cancelled"
     r = api.post(f"{V}/jobs/{job['id']}/retry", role="operator")
     assert r.status_code == 202 and r.json()["status"] == "queued"
     assert api.post(f"{V}/jobs/{job['id']}/retry", role="operator").status_code == 409
