@@ -234,22 +234,32 @@ def reap_stale(*, db: Session, stale_s: float, now: Optional[datetime] = None) -
 
 
 def reap_lost(*, db: Session, stale_s: float, pending: Optional[set[int]] = None,
+              missing_before: Optional[set[int]] = None,
               now: Optional[datetime] = None) -> list[int]:
     """Queued jobs handed to the queue more than ``stale_s`` ago that are not
     waiting in it (``pending``: the job ids the queue holds; None: unknown,
     take every such job), e.g. after the queue was flushed or a worker died
     between taking the task and claiming the job.  Each is stamped again
     with one conditional UPDATE (only the winner of two reapers enqueues it);
-    a duplicate in the queue is harmless: its claim fails."""
+    a duplicate in the queue is harmless: its claim fails.
+
+    ``missing_before`` (a reaper loop's state, updated here): the ids found
+    missing on the previous pass; only a job missing on two passes in a row
+    is enqueued again, so that a task a worker has just taken from the queue
+    but not yet claimed is not doubled."""
     now = now or utcnow()
     cutoff = now - timedelta(seconds=stale_s)
     sent = func.coalesce(Job.enqueued_at, Job.created_at)
     old = db.execute(select(Job.id).where(Job.status == "queued", sent < cutoff)
                      ).scalars().all()
+    missing = [i for i in old if pending is None or i not in pending]
+    if missing_before is not None:
+        confirmed = [i for i in missing if i in missing_before]
+        missing_before.clear()
+        missing_before.update(missing)
+        missing = confirmed
     won = []
-    for job_id in old:
-        if pending is not None and job_id in pending:
-            continue
+    for job_id in missing:
         if db.execute(update(Job).where(Job.id == job_id, Job.status == "queued", sent < cutoff)
                       .values(enqueued_at=now)).rowcount:
             won.append(job_id)

@@ -31,10 +31,12 @@ from .queue import get_tasks, pending_job_ids
 log = logging.getLogger("fetchwise.reaper")
 
 
-def reap_once(settings: Settings, factory: Optional[sessionmaker[Session]] = None
-              ) -> dict[str, list[int]]:
+def reap_once(settings: Settings, factory: Optional[sessionmaker[Session]] = None,
+              missing_before: Optional[set[int]] = None) -> dict[str, list[int]]:
     """One pass; returns {"requeued": stale running jobs put back,
-    "enqueued": lost queued jobs enqueued again}."""
+    "enqueued": lost queued jobs enqueued again}.  ``missing_before``: the
+    loop's memory of the queued jobs missing from the queue on its last pass
+    (see jobs.reap_lost); None enqueues every missing one now."""
     factory = factory or session_factory(settings)
     with session_scope(factory) as db:
         requeued = jobs.reap_stale(db=db, stale_s=settings.stale_s)
@@ -48,7 +50,8 @@ def reap_once(settings: Settings, factory: Optional[sessionmaker[Session]] = Non
     if pending is not None:
         pending |= set(requeued)
     with session_scope(factory) as db:
-        lost = jobs.reap_lost(db=db, stale_s=settings.stale_s, pending=pending)
+        lost = jobs.reap_lost(db=db, stale_s=settings.stale_s, pending=pending,
+                              missing_before=missing_before)
     for job_id in lost:
         jobs.enqueue(job_id, settings=settings)
     if requeued or lost:
@@ -65,9 +68,10 @@ def reaper_loop(settings: Settings, stop: Optional[threading.Event] = None) -> N
     """Reap every :func:`interval` seconds until ``stop`` is set (or the
     process is terminated)."""
     stop = stop or threading.Event()
+    missing_before: set[int] = set()
     while not stop.is_set():
         try:
-            reap_once(settings)
+            reap_once(settings, missing_before=missing_before)
         except Exception:
             log.exception("reaper pass failed")
         stop.wait(interval(settings))

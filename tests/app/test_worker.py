@@ -317,6 +317,17 @@ def test_a_queued_job_missing_from_the_queue_is_enqueued_again(tmp_path):
     assert reap_once(app_db.settings) == {"requeued": [], "enqueued": []}  # not old yet
     with app_db.session() as db:
         db.execute(update(Job).values(enqueued_at=utcnow() - timedelta(seconds=5)))
+    # the reaper loop enqueues only a job missing on two passes in a row (a
+    # task a worker has just taken but not yet claimed is not doubled)
+    memory: set[int] = set()
+    assert reap_once(app_db.settings, missing_before=memory)["enqueued"] == []
+    assert memory == {job_id} and pending_job_ids(tasks) == set()
+    assert reap_once(app_db.settings, missing_before=memory) == {"requeued": [],
+                                                                 "enqueued": [job_id]}
+    assert pending_job_ids(tasks) == {job_id}
+    tasks.huey.flush()
+    with app_db.session() as db:
+        db.execute(update(Job).values(enqueued_at=utcnow() - timedelta(seconds=5)))
     assert reap_once(app_db.settings) == {"requeued": [], "enqueued": [job_id]}
     assert pending_job_ids(tasks) == {job_id}
     with app_db.session() as db:  # in the queue again: left alone, even when old
