@@ -133,6 +133,7 @@ def cmd_worker(settings, *, processes: int, reaper: bool, argv: list[str]) -> in
         return EXIT_USAGE
     import multiprocessing
 
+    from .worker.consumer import PlanningConsumer
     from .worker.queue import QueueURLError, get_tasks
     from .worker.reaper import reaper_process_main
 
@@ -149,10 +150,10 @@ def cmd_worker(settings, *, processes: int, reaper: bool, argv: list[str]) -> in
         except QueueURLError as e:
             _err(str(e))
             return EXIT_USAGE
-        consumer = tasks.huey.create_consumer(workers=processes, worker_type="process",
-                                              periodic=False, initial_delay=0.05,
-                                              backoff=1.2, max_delay=1.0,
-                                              check_worker_health=True, health_check_interval=5)
+        consumer = PlanningConsumer(tasks.huey, workers=processes, worker_type="process",
+                                    periodic=False, initial_delay=0.05, backoff=1.2,
+                                    max_delay=1.0, check_worker_health=True,
+                                    health_check_interval=5)
         consumer.run()
     finally:
         if reaper_proc is not None and reaper_proc.is_alive():

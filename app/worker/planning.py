@@ -38,6 +38,8 @@ from ..sessions.models import PlanningSession, PlanRow, ReviewDoc, Revision, Sen
 
 log = logging.getLogger("fetchwise.worker")
 
+_ACTIVE: list["_Run"] = []  # the run of this process, while it plans
+
 PROGRESS_EVERY_S = 1.0  # at most one progress write a second
 CANCEL_POLL_S = 0.5  # cancel_requested read at most every half second
 
@@ -70,6 +72,7 @@ class _Run:
         self.attempt = attempt
         self.settings = settings
         self.lost = threading.Event()  # the row is no longer ours (reaped)
+        self.interrupted = threading.Event()  # SIGTERM: stop and give the job back
         self.done = threading.Event()
         self.progress: Optional[dict[str, Any]] = None
         self._last_write = 0.0
@@ -95,14 +98,17 @@ class _Run:
 
     def start(self) -> None:
         self._beat.start()
+        _ACTIVE.append(self)
 
     def stop(self) -> None:
+        if self in _ACTIVE:
+            _ACTIVE.remove(self)
         self.done.set()
         self._beat.join(timeout=5)
 
     # the stop criterion
     def cancelled(self) -> bool:
-        if self.lost.is_set():
+        if self.lost.is_set() or self.interrupted.is_set():
             return True
         now = time.monotonic()
         if now - self._last_poll >= CANCEL_POLL_S:
@@ -134,6 +140,17 @@ class _ProgressCallbacks(Callbacks):
 
 
 # ---------------------------------------------------------------------------
+
+
+def interrupt_active_run() -> bool:
+    """Ask the review running in this process to stop so that its job goes
+    back to the queue (a worker's SIGTERM handler calls this); False when
+    nothing is planning here."""
+    if not _ACTIVE:
+        return False
+    for run in _ACTIVE:
+        run.interrupted.set()
+    return True
 
 
 def run_plan_job(job_id: int, *, settings: Settings) -> str:
@@ -177,6 +194,8 @@ def _plan(factory: sessionmaker[Session], job_id: int, attempt: int, settings: S
                     stop=Cancelled(run.cancelled), callbacks=_ProgressCallbacks(run))
     finally:
         run.stop()
+    if run.interrupted.is_set():
+        raise KeyboardInterrupt  # run_plan_job re-queues the job
     if run.lost.is_set():
         return "lost"
 

@@ -88,6 +88,15 @@ def _register(huey: Huey, settings: Settings) -> Tasks:
             except Exception:  # pragma: no cover - the reaper catches it later
                 log.exception("could not re-enqueue interrupted task %s", task.id)
 
+    @huey.on_shutdown()
+    def _close_pool() -> None:
+        # a worker process stops its review's re-solve pool before it exits
+        # (multiprocessing joins its children before the executor's own exit
+        # hook would stop them: without this the worker never exits)
+        from planner.sensitivity import close_pool
+
+        close_pool()
+
     return Tasks(huey=huey, plan_job=plan_job)
 
 

@@ -29,8 +29,9 @@ SLOW = dict(n_goals=9, seed=1, window_minutes=(10, 25), samples=300)
 QUICK = dict(n_goals=5, seed=3, samples=150)
 
 
-def _setup(tmp_path, doc):
-    app_db = make_app_db(tmp_path, huey_immediate=False, heartbeat_s=0.3, stale_s=2.0)
+def _setup(tmp_path, doc, **settings):
+    app_db = make_app_db(tmp_path, huey_immediate=False, heartbeat_s=0.3, stale_s=2.0,
+                         **settings)
     sid, (r0,) = app_db.add_session(doc)
     job_id = app_db.add_job(sid, r0)
     jobs.enqueue(job_id, settings=app_db.settings)
@@ -80,9 +81,12 @@ def test_sigkill_mid_job_then_a_second_worker_finishes_it_exactly_once(tmp_path,
 
 
 def test_sigterm_requeues_at_once_and_the_next_worker_plans_it(tmp_path, worker_processes):
-    app_db, job_id, r0 = _setup(tmp_path, random_document(**SLOW))
+    """With a re-solve pool (FETCHWISE_WORKERS=2), stopped in its re-solves:
+    the pool is cancelled and closed, and the worker exits promptly."""
+    app_db, job_id, r0 = _setup(tmp_path, random_document(**SLOW), workers=2)
     first = worker_processes(app_db.env)
-    wait_for(lambda: _running(app_db, job_id), 15, what="the worker to start the job")
+    wait_for(lambda: (app_db.job(job_id).progress or {}).get("phase") in (
+        "sensitivity", "counterfactuals"), 20, what="the job's re-solves")
     first.signal(signal.SIGTERM)
     t0 = time.monotonic()
     job = wait_for(lambda: (j := app_db.job(job_id)).status == "queued" and j, 5,
@@ -90,7 +94,7 @@ def test_sigterm_requeues_at_once_and_the_next_worker_plans_it(tmp_path, worker_
     requeued_after = time.monotonic() - t0
     assert requeued_after < app_db.settings.stale_s  # not the reaper: at once
     assert job.attempts == 1 and job.worker is None
-    assert first.wait(10) is not None  # the worker stopped
+    assert first.wait(5) == 0, first.log()  # the worker stopped, its pool too
     assert _counts(app_db, r0) == (0, 0)
 
     second = worker_processes(app_db.env)
@@ -101,11 +105,12 @@ def test_sigterm_requeues_at_once_and_the_next_worker_plans_it(tmp_path, worker_
     assert _counts(app_db, r0)[0] == 1
 
 
-def test_a_worker_plans_queued_jobs(tmp_path, worker_processes):
-    app_db, job_id, r0 = _setup(tmp_path, random_document(**QUICK))
+def test_a_worker_plans_queued_jobs_with_a_re_solve_pool(tmp_path, worker_processes):
+    """The review's pool forks from the worker process (not daemonic)."""
+    app_db, job_id, r0 = _setup(tmp_path, random_document(**QUICK), workers=2)
     worker_processes(app_db.env)
     done = wait_for(lambda: app_db.job(job_id).status in jobs.TERMINAL and app_db.job(job_id),
                     15, step=0.1, what="the job to finish")
-    assert (done.status, done.attempts) == ("succeeded", 1)
+    assert (done.status, done.attempts, done.error) == ("succeeded", 1, None)
     assert done.progress and done.progress["phase"]
     assert _counts(app_db, r0)[0] == 1
