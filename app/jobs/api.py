@@ -37,7 +37,9 @@ async def job_events(who: Reader, job_id: IdPath, request: Request) -> EventSour
     def read() -> dict | None:
         with factory() as db:
             job = db.get(Job, job_id)
-            return service.job_dict(job) if job is not None else None
+            # the same shape as GET /jobs/{id} (its response model)
+            return (JobOut.model_validate(service.job_dict(job)).model_dump(mode="json")
+                    if job is not None else None)
 
     first = await anyio.to_thread.run_sync(read)
     if first is None:
