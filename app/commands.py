@@ -5,6 +5,7 @@
     fetchwise db upgrade                         alembic upgrade head
     fetchwise admin create-user NAME --role R [--password-stdin]
     fetchwise admin create-token NAME --role R   prints only the token
+    fetchwise admin bootstrap                    first admin, tokens, the case study (scripts/run)
 
 Settings come from FETCHWISE_* (app/config.py).  Usage errors exit 2 with a
 message, as the planner's commands do.
@@ -74,6 +75,9 @@ def make_parser() -> argparse.ArgumentParser:
     ct = asub.add_parser("create-token", help="a bearer token (printed once, stored hashed)")
     ct.add_argument("name")
     ct.add_argument("--role", required=True, choices=("operator", "mes", "admin"))
+    asub.add_parser("bootstrap", help="on first use: the first admin, an operator's and an "
+                                      "MES token, the three case-study sessions; prints how "
+                                      "to log in (what scripts/run does)")
     return p
 
 
@@ -92,6 +96,11 @@ def main(args: Sequence[str]) -> int:
                           argv=list(args))
     if ns.command == "db":
         return cmd_db_upgrade(settings)
+    if ns.admin_command == "bootstrap":
+        from .bootstrap import bootstrap
+
+        sys.stdout.write("\n".join(bootstrap(settings)) + "\n")
+        return EXIT_OK
     if ns.admin_command == "create-user":
         return cmd_create_user(settings, ns.name, ns.role, password_stdin=ns.password_stdin)
     return cmd_create_token(settings, ns.name, ns.role)
