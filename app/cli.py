@@ -19,7 +19,11 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
         from . import commands  # the web stack is imported only when needed
 
         return commands.main(args)
-    return planner_cli.main(args)
+    status = planner_cli.main(args)
+    if args[:1] in (["-h"], ["--help"]):
+        sys.stdout.write("\nthe web service: fetchwise serve | worker | db upgrade | admin "
+                         "(each with --help)\n")
+    return status
 
 
 if __name__ == "__main__":
