@@ -139,7 +139,7 @@ def review(problem: Instance | Scenario, *, workers: Optional[int] = None,
     rt = relax_tasks(inst, result) if with_sensitivity and result.best is not None else []
     qt = require_tasks(inst, result) if with_skipped else []
     solved = run_tasks(inst, rt + qt, workers=workers, time_limit=time_limit, stop=stop,
-                       callbacks=callbacks, clock=clock)
+                       callbacks=callbacks, clock=clock, base=result)
     sens = sensitivity_from(inst, result, rt, solved[:len(rt)]) if rt else None
     skipped = counterfactuals_from(result, qt, solved[len(rt):])
     best = diverse[0] if diverse else None

@@ -129,7 +129,8 @@ PHASES = {"relax": "sensitivity", "require": "counterfactuals"}
 def run_tasks(inst: Instance, tasks: Sequence[tuple], *, workers: Optional[int] = None,
               time_limit: Optional[float] = None, stop: Optional[StoppingCriterion] = None,
               callbacks: Optional[Callbacks] = None,
-              clock: Optional[Clock] = None) -> list[SolveResult]:
+              clock: Optional[Clock] = None,
+              base: Optional[SolveResult] = None) -> list[SolveResult]:
     """Solve each variant, on ``workers`` processes in all (default: the
     machine's cores): this one and a pool of ``workers - 1``.  Each pool
     worker gets the next task from the front of the list the moment it
@@ -155,11 +156,18 @@ def run_tasks(inst: Instance, tasks: Sequence[tuple], *, workers: Optional[int] 
     def phase(i: int) -> str:
         return PHASES.get(tasks[i][0], tasks[i][0])
 
+    # between re-solves, the numbers shown are those of the scenario's own
+    # solve (``base``): its nodes, its plan's cost and its bound
+    base_best = base.best.cost if base is not None and base.best is not None else None
+    base_nodes = base.nodes if base is not None else 0
+    base_bound = base.lower_bound if base is not None and base.best is not None else 0.0
+
     def report(i: int) -> None:
         if callbacks is None:
             return
         last[0] = clock.elapsed()
-        pr = Progress(nodes=0, elapsed_s=last[0], incumbent=None, lower_bound=0.0, open_nodes=0)
+        pr = Progress(nodes=base_nodes, elapsed_s=last[0], incumbent=base_best,
+                      lower_bound=base_bound, open_nodes=0)
         callbacks.on_progress(PhaseCallbacks(None, phase(i), clock=clock, tasks_done=done(),
                                              tasks_total=len(tasks)).relabel(pr))
 

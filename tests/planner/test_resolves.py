@@ -121,6 +121,10 @@ def test_progress_during_a_review_names_the_resolve_phases():
     assert {"search", "sensitivity", "counterfactuals"} <= phases
     last = [p for p in seen if p.phase not in ("search", "band")][-1]
     assert last.tasks_done == last.tasks_total > 0
+    # between re-solves the numbers are the scenario's own solve's, not blanks
+    base = solve(Instance.build(load_preset("case-mixed")))
+    assert last.incumbent == pytest.approx(base.best.cost)
+    assert last.lower_bound == pytest.approx(base.lower_bound) and last.nodes > 0
     assert all(b.elapsed_s >= a.elapsed_s - 1e-9 for a, b in zip(seen, seen[1:]))
 
 
