@@ -129,6 +129,10 @@ def cmd_worker(settings, *, processes: int, reaper: bool, argv: list[str]) -> in
         sys.stdout.flush()
         sys.stderr.flush()
         os.execve(sys.executable, [sys.executable, "-m", "app.cli", *argv], env)
+    if settings.worker_nice:
+        # planning is background work: on a machine it shares with the app,
+        # the people and the MES reading come first (the pool inherits this)
+        os.nice(settings.worker_nice)
     if settings.workers is None:
         # worker processes x pool size <= cores (architecture.md)
         os.environ["FETCHWISE_WORKERS"] = str(max(1, (os.cpu_count() or 1) // processes))

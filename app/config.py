@@ -30,6 +30,8 @@ class Settings(BaseSettings):
     heartbeat_s: float = Field(5.0, gt=0)
     stale_s: float = Field(30.0, gt=0)
     workers: Optional[int] = Field(None, ge=1, description="processes for a review's re-solves")
+    worker_nice: int = Field(10, ge=0, le=19, description="how much lower the planning "
+                             "workers' CPU priority is than the app's (0: the same)")
     max_body_bytes: int = 1 << 20
     queue_name: str = "fetchwise"
     huey_immediate: bool = Field(False, description="run jobs in the web process (tests only)")

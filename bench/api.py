@@ -10,8 +10,10 @@ Two tables:
   difference); best of --repeat.
 * Reads under load: while the worker plans a hard session, C clients
   (threads, one HTTP connection each) read the session list, a session, a
-  review and a job for --seconds seconds: requests per second, p50 / p95 /
-  max latency and errors, per kind of read and in all.
+  review and a job for --seconds seconds, each waiting --think seconds
+  between two reads (a person's or an MES's pace; 0: back to back, which
+  measures the service's capacity): requests per second, p50 / p95 / max
+  latency and errors, per kind of read and in all.
 
 Targets (issue 7): reads p95 < 50 ms with 20 clients while a job plans,
 0 errors; POST to review readable at most 0.5 s more than the CLI.
@@ -113,7 +115,7 @@ def cli_review_s(preset: str) -> float:
 
 
 def reads_under_load(svc: Service, clients: int, seconds: float, sid: int, job: int,
-                     hard_sid: int) -> dict[str, list[float]]:
+                     hard_sid: int, think: float) -> dict[str, list[float]]:
     paths = {
         "sessions": "/api/v1/sessions?limit=20",
         "session": f"/api/v1/sessions/{sid}",
@@ -142,6 +144,8 @@ def reads_under_load(svc: Service, clients: int, seconds: float, sid: int, job: 
                 with lock:
                     lat[kind].append(dt)
                     errors[kind] += not ok
+                if think:
+                    time.sleep(think)
 
     threads = [threading.Thread(target=client_loop, args=(n,)) for n in range(clients)]
     for t in threads:
@@ -163,6 +167,10 @@ def main() -> int:
     ap.add_argument("--clients", type=int, default=20)
     ap.add_argument("--seconds", type=float, default=30.0)
     ap.add_argument("--repeat", type=int, default=3)
+    ap.add_argument("--think", type=str, default="0.25,0",
+                    help="seconds each client waits between two reads, one load table per "
+                         "value (default 0.25,0: a person's or an MES's pace, and back to "
+                         "back, the service's capacity)")
     args = ap.parse_args()
     if args.quick:
         args.clients, args.seconds, args.repeat = 5, 5.0, 1
@@ -198,31 +206,38 @@ def main() -> int:
             hard = client.post(svc.url + "/api/v1/sessions", headers=svc.headers, json={
                 "scenario": random_document(14, 2, window_minutes=(10, 25))}).json()
             time.sleep(0.5)
-            lat = reads_under_load(svc, args.clients, args.seconds, sid, job, hard["id"])
-            errors = lat.pop("_errors")
-            planning = client.get(f"{svc.url}/api/v1/sessions/{hard['id']}",
-                                  headers=svc.headers).json()["status"]
-            rows = []
-            every: list[float] = []
-            for (kind, xs), err in zip(lat.items(), errors):
-                every += xs
-                rows.append([kind, str(len(xs)), f_num(len(xs) / args.seconds, ".0f"),
-                             f_num(pct(xs, 50) * 1e3, ".1f"), f_num(pct(xs, 95) * 1e3, ".1f"),
-                             f_num(max(xs) * 1e3 if xs else None, ".1f"), str(int(err))])
-            rows.append(["all", str(len(every)), f_num(len(every) / args.seconds, ".0f"),
-                         f_num(pct(every, 50) * 1e3, ".1f"), f_num(pct(every, 95) * 1e3, ".1f"),
-                         f_num(max(every) * 1e3, ".1f"), str(int(sum(errors)))])
-            print(f"Reads under load: {args.clients} clients for {args.seconds:g} s while the "
-                  f"worker plans a 14-goal session (still '{planning}' at the end)")
-            print(table(["read", "requests", "per s", "p50 ms", "p95 ms", "max ms", "errors"],
-                        rows, {1, 2, 3, 4, 5, 6}))
-            print()
-            p95 = pct(every, 95) * 1e3
+            targets = []
+            for think in [float(x) for x in args.think.split(",")]:
+                lat = reads_under_load(svc, args.clients, args.seconds, sid, job, hard["id"],
+                                       think)
+                errors = lat.pop("_errors")
+                planning = client.get(f"{svc.url}/api/v1/sessions/{hard['id']}",
+                                      headers=svc.headers).json()["status"]
+                rows = []
+                every: list[float] = []
+                for (kind, xs), err in zip(lat.items(), errors):
+                    every += xs
+                    rows.append([kind, str(len(xs)), f_num(len(xs) / args.seconds, ".0f"),
+                                 f_num(pct(xs, 50) * 1e3, ".1f"), f_num(pct(xs, 95) * 1e3, ".1f"),
+                                 f_num(max(xs) * 1e3 if xs else None, ".1f"), str(int(err))])
+                rows.append(["all", str(len(every)), f_num(len(every) / args.seconds, ".0f"),
+                             f_num(pct(every, 50) * 1e3, ".1f"),
+                             f_num(pct(every, 95) * 1e3, ".1f"),
+                             f_num(max(every) * 1e3, ".1f"), str(int(sum(errors)))])
+                pace = (f"each waiting {think:g} s between reads" if think
+                        else "back to back (the capacity)")
+                print(f"Reads under load: {args.clients} clients for {args.seconds:g} s, {pace}, "
+                      f"while the worker plans a 14-goal session (still '{planning}' at the end)")
+                print(table(["read", "requests", "per s", "p50 ms", "p95 ms", "max ms", "errors"],
+                            rows, {1, 2, 3, 4, 5, 6}))
+                print()
+                p95 = pct(every, 95) * 1e3
+                targets.append([f"reads p95 < 50 ms, 0 errors ({pace})",
+                                f"{p95:.1f} ms, {int(sum(errors))} errors",
+                                "PASS" if p95 < 50 and not sum(errors) else "MISS"])
             worst = max(readable.values())
             print("Targets")
-            print(table(["target", "measured", "result"], [
-                ["reads p95 < 50 ms, 0 errors", f"{p95:.1f} ms, {int(sum(errors))} errors",
-                 "PASS" if p95 < 50 and not sum(errors) else "MISS"],
+            print(table(["target", "measured", "result"], targets + [
                 ["POST to review readable <= CLI + 0.5 s", f"worst overhead {worst:+.3f} s",
                  "PASS" if worst <= 0.5 else "MISS"],
             ], set()))
