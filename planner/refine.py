@@ -28,8 +28,8 @@ from typing import Any, Literal, Optional, Sequence
 
 from pydantic import BaseModel, ConfigDict, Field
 
-from .scenario import (MAX_DEADLINE_S, Deadline, Id, Problem, Scenario, ScenarioError, Share,
-                       revalidate)
+from .scenario import (MAX_DEADLINE_S, Constraints, Deadline, Goal, Id, Problem, Scenario,
+                       ScenarioError, Share)
 
 KINDS = {
     "x1": "a later deadline: the goal's window closes at TIME (its t_max)",
@@ -196,9 +196,19 @@ def apply_inputs(scenario: Scenario, inputs: Sequence[HumanInput]) -> Scenario:
             must = [g for g in must if g != inp.goal]
             if inp.goal not in skip:
                 skip.append(inp.goal)
-    cons = scenario.constraints.model_copy(update={"must_attempt": tuple(must), "must_skip": tuple(skip)})
-    return revalidate(scenario.model_copy(update={
-        "goals": tuple(goals[g.id] for g in scenario.goals), "constraints": cons}))
+    # check_inputs has checked every rule an input can break (the goal exists,
+    # the deadline's range and t_min, the share's range, x3 on a payload goal,
+    # a goal forced both ways), and the floor, the robot and the items do not
+    # change: the changed goals are validated on their own, and the whole
+    # scenario (floor grid, reachability, the bank's size: costly on a large
+    # floor) is not checked again.  So a revision, and the replay of a stored
+    # history, cost the same on any floor.
+    changed = {inp.goal for inp in inputs if inp.kind in ("x1", "x4")}
+    for gid in changed:
+        goals[gid] = Goal.model_validate(goals[gid].model_dump())
+    cons = Constraints.model_validate({"must_attempt": must, "must_skip": skip})
+    return scenario.model_copy(update={
+        "goals": tuple(goals[g.id] for g in scenario.goals), "constraints": cons})
 
 
 def apply_input(scenario: Scenario, inp: HumanInput) -> Scenario:

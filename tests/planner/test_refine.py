@@ -297,3 +297,35 @@ def test_parse_command_gives_validated_inputs(s):
     [inp] = parse_command(s, "x4 g3 -0")
     assert inp.min_success == 0.0 and math.copysign(1.0, inp.min_success) == 1.0
     assert inp == HumanInput(kind="x4", goal="g3", min_success=0.0)
+
+
+def test_applied_inputs_are_what_a_full_validation_gives_without_running_it(monkeypatch):
+    """apply_inputs does not validate the whole scenario again (the floor's
+    grid and reachability are costly on a large floor and cannot change),
+    yet what it makes is exactly what a full validation accepts and gives."""
+    import random
+
+    import planner.scenario as scenario_mod
+    from planner.presets import load_preset
+    from planner.refine import HumanInput, apply_inputs
+    from planner.scenario import ScenarioError, revalidate
+
+    rng = random.Random(3)
+    s = load_preset("case-mixed")
+    made = []
+    for _ in range(40):
+        g = rng.choice(s.goals)
+        kind = rng.choice(["x1", "x2", "x3", "x4"])
+        inp = {"x1": lambda: HumanInput(kind="x1", goal=g.id, t_max=g.t_min + rng.uniform(0, 900)),
+               "x4": lambda: HumanInput(kind="x4", goal=g.id, min_success=rng.random()),
+               }.get(kind, lambda: HumanInput(kind=kind, goal=g.id))()
+        with monkeypatch.context() as m:
+            m.setattr(scenario_mod, "check", lambda *_: (_ for _ in ()).throw(AssertionError))
+            try:
+                s2 = apply_inputs(s, [inp])
+            except ScenarioError:
+                continue
+        assert revalidate(s2) == s2  # a full validation accepts it and changes nothing
+        made.append(s2)
+        s = s2
+    assert len(made) > 20
