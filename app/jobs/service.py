@@ -8,7 +8,7 @@ two reapers or a worker and a cancel can never both move a job.
 
     queued -> running -> succeeded | failed | cancelled
     running -> queued            (the reaper, a SIGTERM)
-    failed | cancelled -> queued (retry)
+    failed | cancelled -> queued (retry; not when the revision has a stored review)
     queued -> cancelled          (a cancel before it ran)
 
 A running job is *fenced* by its attempt number: the worker that claimed
@@ -21,19 +21,22 @@ No FastAPI here: the API, the worker, the commands and the tests call these.
 
 from __future__ import annotations
 
+import logging
 import os
 import socket
 from datetime import datetime, timedelta
 from typing import Any, Optional
 
-from sqlalchemy import event, func, select, update
+from sqlalchemy import case, event, exists, func, select, type_coerce, update
 from sqlalchemy.orm import Session
 
 from ..config import Settings
 from ..db import rfc3339, utcnow
 from ..errors import AppError
-from ..sessions.models import Revision
+from ..sessions.models import PlanningSession, ReviewDoc, Revision
 from .models import Job
+
+log = logging.getLogger("fetchwise.jobs")
 
 TERMINAL = ("succeeded", "failed", "cancelled")
 RETRYABLE = ("failed", "cancelled")
@@ -80,10 +83,19 @@ def enqueue(job_id: int, *, settings: Settings) -> None:
 
 
 def enqueue_after_commit(db: Session, job_id: int, *, settings: Settings) -> None:
-    """Enqueue when ``db``'s transaction commits (never if it rolls back)."""
+    """Enqueue when ``db``'s transaction commits (never if it rolls back).
+
+    A queue that fails here (down, refusing) is logged, not raised: the data
+    is committed by then, so the request succeeded, and the job row is the
+    truth: the reaper's :func:`reap_lost` enqueues the queued job once the
+    queue answers again."""
 
     def _after_commit(_session: Session) -> None:
-        enqueue(job_id, settings=settings)
+        try:
+            enqueue(job_id, settings=settings)
+        except Exception:
+            log.exception("job %s: committed but not handed to the queue; the reaper "
+                          "enqueues it later", job_id)
 
     event.listen(db, "after_commit", _after_commit, once=True)
 
@@ -124,33 +136,64 @@ def _refresh(db: Session, job: Job) -> Job:
 # Client transitions
 
 
+def set_session_status(db: Session, *, session_id: int, revision: int, status: str) -> None:
+    """The session's status after a change of its job for ``revision``: only
+    while that revision is the session's current one and never over an
+    approval (one conditional UPDATE, part of the caller's transaction)."""
+    db.execute(update(PlanningSession)
+               .where(PlanningSession.id == session_id, PlanningSession.status != "approved",
+                      PlanningSession.current_revision == revision)
+               .values(status=status, updated_at=utcnow()))
+
+
 def request_cancel(*, db: Session, job: Job) -> Job:
-    """A queued job is cancelled at once; a running one gets
+    """A queued job is cancelled at once (its session, when this revision is
+    current, becomes failed: there is no plan of it); a running one gets
     ``cancel_requested`` (its search stops at the next check and keeps the
-    best plan so far); a finished job is left as it is."""
-    now = utcnow()
-    won = db.execute(update(Job).where(Job.id == job.id, Job.status == "queued")
-                     .values(status="cancelled", cancel_requested=True, finished_at=now)
-                     ).rowcount
-    if not won:
-        db.execute(update(Job).where(Job.id == job.id, Job.status == "running")
-                   .values(cancel_requested=True))
+    best plan so far).  One conditional UPDATE, so a reaper moving the job
+    between running and queued cannot make the cancel lost.  A finished job
+    (succeeded, failed, cancelled): :class:`JobStateError`."""
+    queued = Job.status == "queued"
+    row = db.execute(update(Job).where(Job.id == job.id, Job.status.in_(("queued", "running")))
+                     .values(status=case((queued, "cancelled"), else_=Job.status),
+                             finished_at=case((queued, type_coerce(utcnow(), Job.finished_at.type)),
+                                              else_=Job.finished_at),
+                             cancel_requested=True)
+                     .returning(Job.status, Job.session_id, Job.revision)).first()
+    if row is None:
+        db.refresh(job)
+        raise JobStateError(f"job {job.id} is {job.status}: only a queued or running job can "
+                            "be cancelled", job=job.id, job_status=job.status)
+    if row.status == "cancelled":
+        set_session_status(db, session_id=row.session_id, revision=row.revision,
+                           status="failed")
     db.flush()
     return _refresh(db, job)
 
 
 def retry(*, db: Session, job: Job, settings: Settings) -> Job:
-    """failed | cancelled -> queued, enqueued again when ``db`` commits;
-    any other state: :class:`JobStateError`."""
-    won = db.execute(update(Job).where(Job.id == job.id, Job.status.in_(RETRYABLE))
+    """failed | cancelled -> queued, enqueued again when ``db`` commits; its
+    session (when this revision is current) is planning again.  A revision
+    with a stored review (a job cancelled with its best plan so far, which
+    may have been approved) is not planned again, because a planned revision
+    never changes: make a new revision instead.  Any other state:
+    :class:`JobStateError`."""
+    reviewed = exists().where(ReviewDoc.revision_id == Job.revision_id)
+    row = db.execute(update(Job).where(Job.id == job.id, Job.status.in_(RETRYABLE), ~reviewed)
                      .values(status="queued", error=None, cancel_requested=False,
                              progress=None, started_at=None, finished_at=None,
                              heartbeat_at=None, worker=None, enqueued_at=utcnow())
-                     ).rowcount
-    if not won:
+                     .returning(Job.session_id, Job.revision)).first()
+    if row is None:
         db.refresh(job)
+        if job.status in RETRYABLE:
+            raise JobStateError(
+                f"job {job.id} was cancelled with a plan of revision {job.revision} stored: a "
+                "planned revision is not planned again; make a new revision instead (for "
+                "example revert_to it)", job=job.id, job_status=job.status)
         raise JobStateError(f"job {job.id} is {job.status}; only a failed or cancelled job "
                             "can be retried", job=job.id, job_status=job.status)
+    set_session_status(db, session_id=row.session_id, revision=row.revision, status="planning")
     db.flush()
     enqueue_after_commit(db, job.id, settings=settings)
     return _refresh(db, job)
@@ -224,9 +267,12 @@ def reap_stale(*, db: Session, stale_s: float, now: Optional[datetime] = None) -
     now = now or utcnow()
     cutoff = now - timedelta(seconds=stale_s)
     stale = (Job.status == "running", Job.heartbeat_at < cutoff)
-    db.execute(update(Job).where(*stale, Job.attempts >= MAX_ATTEMPTS)
-               .values(status="failed", finished_at=now,
-                       error=f"the worker stopped answering {MAX_ATTEMPTS} times"))
+    failed = db.execute(update(Job).where(*stale, Job.attempts >= MAX_ATTEMPTS)
+                        .values(status="failed", finished_at=now,
+                                error=f"the worker stopped answering {MAX_ATTEMPTS} times")
+                        .returning(Job.session_id, Job.revision)).all()
+    for session_id, revision in failed:
+        set_session_status(db, session_id=session_id, revision=revision, status="failed")
     rows = db.execute(update(Job).where(*stale).values(status="queued", worker=None,
                                                        enqueued_at=now)
                       .returning(Job.id)).scalars().all()

@@ -19,9 +19,10 @@ from sqlalchemy.exc import IntegrityError
 from sqlalchemy.orm import Session
 
 from planner import presets
-from planner.loop import Refinement, scenario_key
-from planner.scenario import Scenario, ScenarioError, parse_scenario
+from planner.loop import Refinement
+from planner.scenario import Scenario, ScenarioError
 
+from .. import convert
 from ..auth.service import Principal, audit
 from ..config import Settings
 from ..db import rfc3339, utcnow
@@ -40,7 +41,7 @@ def _canonical(data: Any) -> str:
 
 def _scenario_or_422(doc: Any, *, prefix: str = "") -> Scenario:
     try:
-        return parse_scenario(doc)
+        return convert.scenario_from_dict(doc)
     except ScenarioError as e:
         raise invalid_from_scenario_error(e, prefix=prefix) from None
 
@@ -108,7 +109,7 @@ def create_session(*, db: Session, settings: Settings, principal: Principal,
     now = utcnow()
     title = body.get("title")
     session = PlanningSession(title=title if title is not None else scenario.name,
-                              status="planning", scenario=scenario.model_dump(mode="json"),
+                              status="planning", scenario=convert.scenario_to_dict(scenario),
                               current_revision=0, created_at=now, created_by=principal.actor,
                               updated_at=now, idempotency_key=idempotency_key,
                               request_hash=request_hash)
@@ -123,7 +124,7 @@ def create_session(*, db: Session, settings: Settings, principal: Principal,
         return earlier, False
     rev = Revision(session_id=session.id, number=0, parent=None, undo_of=None, goto_of=None,
                    inputs=[], description="revision 0: as given", note=None,
-                   scenario=session.scenario, scenario_hash=scenario_key(scenario),
+                   scenario=session.scenario, scenario_hash=convert.scenario_hash(scenario),
                    created_at=now, created_by=principal.actor)
     db.add(rev)
     db.flush()
@@ -251,7 +252,8 @@ def add_revision(*, db: Session, settings: Settings, principal: Principal,
     records = [{"number": r.number, "parent": r.parent, "inputs": r.inputs,
                 "undo_of": r.undo_of, "goto_of": r.goto_of, "scenario_hash": r.scenario_hash}
                for r in stored]
-    loop = Refinement.replay(_ScenarioOnly(parse_scenario(stored[0].scenario)), records)
+    loop = Refinement.replay(_ScenarioOnly(convert.scenario_from_dict(stored[0].scenario)),
+                             records)
     try:
         if undo:
             new = loop.change(undo=True)
@@ -280,7 +282,7 @@ def add_revision(*, db: Session, settings: Settings, principal: Principal,
                    undo_of=new.undo_of, goto_of=new.goto_of,
                    inputs=[i.model_dump(mode="json", exclude_none=True) for i in new.inputs],
                    description=new.describe(), note=note,
-                   scenario=new.scenario.model_dump(mode="json"),
+                   scenario=convert.scenario_to_dict(new.scenario),
                    scenario_hash=loop.key(new.number), created_at=now,
                    created_by=principal.actor)
     db.add(rev)
@@ -314,7 +316,7 @@ def review_of(*, db: Session, session: PlanningSession,
     if job is not None and job.status in ("failed", "cancelled"):
         raise Conflict(f"revision {number} has no review: its job {job.id} {job.status}"
                        + (f" ({job.error})" if job.error else "")
-                       + "; retry it with POST /api/v1/jobs/{id}/retry",
+                       + f"; retry it with POST /api/v1/jobs/{job.id}/retry",
                        job=jobs.job_dict(job))
     return None, job
 
@@ -362,18 +364,22 @@ def approve(*, db: Session, principal: Principal, session: PlanningSession, revi
                 "plan": d.get("plan"), "task_plan": d["robot"]["steps"],
                 "person_goals": d["person"]["goals"], "source": d["source"],
                 "cost": d.get("cost"), "robot": d.get("robot"), "kind": d.get("kind")}
-    approval = Approval(session_id=session.id, revision=revision, choice=choice,
-                        document=document, approved_by=principal.actor, approved_at=now)
-    db.add(approval)
+    # the conditional UPDATE first (before the approval is added, so that it
+    # does not autoflush the INSERT outside the try below): of two approvals
+    # one moves the session, the other gets the 409
     moved = db.execute(update(PlanningSession)
                        .where(PlanningSession.id == session.id,
                               PlanningSession.current_revision == revision,
                               PlanningSession.status != "approved")
                        .values(status="approved", updated_at=now)).rowcount
-    try:
-        db.flush()
-    except IntegrityError:  # another approval of this session won
-        moved = 0
+    if moved:
+        approval = Approval(session_id=session.id, revision=revision, choice=choice,
+                            document=document, approved_by=principal.actor, approved_at=now)
+        db.add(approval)
+        try:
+            db.flush()
+        except IntegrityError:  # another approval of this session won
+            moved = 0
     if not moved:
         db.rollback()
         db.refresh(session)

@@ -8,8 +8,11 @@ from typing import Any
 from sqlalchemy import select
 from sqlalchemy.orm import Session
 
-from planner.scenario import ScenarioError, parse_scenario
+from pydantic import TypeAdapter
 
+from planner.scenario import Scenario, ScenarioError, parse_scenario
+
+from .. import convert
 from ..auth.service import Principal, audit
 from ..db import rfc3339, utcnow
 from ..errors import Invalid, invalid_from_scenario_error
@@ -43,15 +46,20 @@ def validate_parts(doc: dict[str, Any]) -> dict[str, Any]:
     probe["name"] = doc.get("name", "workcell")
     probe["goals"] = [_probe_goal(doc)]
     try:
-        scenario = parse_scenario(probe)
+        full = convert.scenario_to_dict(parse_scenario(probe))
     except ScenarioError as e:
         e.problems = [p for p in e.problems if not p.path.startswith("goals")]
         if e.problems:
             raise invalid_from_scenario_error(e, detail="the workcell is invalid") from None
-        scenario = None
-    if scenario is None:  # only the probe goal was refused: keep the parts as given
-        return {k: v for k, v in probe.items() if k != "goals"}
-    full = scenario.model_dump(mode="json")
+        # only the probe goal was refused: the parts are valid; resolve each
+        # with its own field of the planner's Scenario model
+        full = {}
+        for k in ("name",) + PARTS + OPTIONAL_PARTS:
+            field = Scenario.model_fields[k]
+            adapter = TypeAdapter(field.annotation)
+            value = adapter.validate_python(probe[k]) if k in probe else field.get_default(
+                call_default_factory=True)
+            full[k] = adapter.dump_python(value, mode="json")
     return {k: full[k] for k in ("name",) + PARTS + OPTIONAL_PARTS}
 
 

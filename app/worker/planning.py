@@ -19,14 +19,16 @@ import logging
 import os
 import threading
 import time
+import uuid
 from functools import lru_cache
 from typing import Any, Optional
 
-from sqlalchemy import delete, select, update
+from sqlalchemy import delete, select
 from sqlalchemy.exc import IntegrityError
 from sqlalchemy.orm import Session, sessionmaker
 
 from planner.review import review
+from planner.scenario import ScenarioError
 from planner.search.stop import Callbacks, Cancelled, Progress
 
 from .. import convert
@@ -171,9 +173,21 @@ def run_plan_job(job_id: int, *, settings: Settings) -> str:
         log.warning("job %s: interrupted, back in the queue", job_id)
         raise
     except Exception as exc:
-        log.exception("job %s failed", job_id)
-        _fail(factory, job_id, attempt, f"{type(exc).__name__}: {exc}")
+        _fail(factory, job_id, attempt, client_error(job_id, exc))
         return "failed"
+
+
+def client_error(job_id: int, exc: Exception) -> str:
+    """The job's error as a client may read it: a scenario's problems as they
+    are; anything else (a database or OS error carries SQL, parameters,
+    paths) only by a reference to the log, which has the full text and the
+    traceback."""
+    if isinstance(exc, ScenarioError):
+        log.warning("job %s failed: %s", job_id, exc)
+        return f"ScenarioError: {exc}"
+    ref = f"job-{job_id}-{uuid.uuid4().hex[:8]}"
+    log.exception("job %s failed (%s)", job_id, ref)
+    return f"internal error while planning (logged as {ref})"
 
 
 def _plan(factory: sessionmaker[Session], job_id: int, attempt: int, settings: Settings) -> str:
@@ -186,10 +200,12 @@ def _plan(factory: sessionmaker[Session], job_id: int, attempt: int, settings: S
         if _reuse(db, job_id, attempt, rev, sess):
             return "reused"
 
-    inst = convert.revision_instance(session_scenario, rev_scenario)
+    # the heartbeat starts before the instance is built: building a large
+    # scenario (samples, shortest paths) can take longer than stale_s
     run = _Run(factory, job_id, attempt, settings)
     run.start()
     try:
+        inst = convert.revision_instance(session_scenario, rev_scenario)
         rv = review(inst, workers=review_workers(settings), time_limit=settings.solve_time_limit,
                     stop=Cancelled(run.cancelled), callbacks=_ProgressCallbacks(run))
     finally:
@@ -270,10 +286,7 @@ def _replace_rows(db: Session, revision_id: int, doc: ReviewDoc, plans: list[Pla
 def _session_status(db: Session, *, sess_id: int, number: int, status: str) -> None:
     """The session's status after its current revision was planned (never
     over an approval, never for a revision that is no longer current)."""
-    db.execute(update(PlanningSession)
-               .where(PlanningSession.id == sess_id, PlanningSession.status != "approved",
-                      PlanningSession.current_revision == number)
-               .values(status=status, updated_at=utcnow()))
+    jobs.set_session_status(db, session_id=sess_id, revision=number, status=status)
 
 
 def _fail(factory: sessionmaker[Session], job_id: int, attempt: int, error: str) -> None:

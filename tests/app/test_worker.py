@@ -272,7 +272,9 @@ def test_a_failed_job_keeps_its_error_and_retry_plans_it(app_db, monkeypatch):
     monkeypatch.setattr(planning, "review", flaky)
     assert run_plan_job(job_id, settings=app_db.settings) == "failed"
     job = app_db.job(job_id)
-    assert job.status == "failed" and job.error == "RuntimeError: the solver fell over"
+    # the client sees a reference to the log, not the exception's text
+    assert job.status == "failed" and job.error.startswith("internal error while planning")
+    assert "fell over" not in job.error
     assert stored(app_db, r0)[0] == []
     with app_db.session() as db:
         assert db.get(PlanningSession, sid).status == "failed"
