@@ -5,6 +5,7 @@ from .db import Base  # noqa: F401
 from .jobs.models import Job  # noqa: F401
 from .sessions.models import (  # noqa: F401
     Approval,
+    ApprovalSeq,
     PlanningSession,
     PlanRow,
     ReviewDoc,

@@ -130,8 +130,13 @@ def get_approval(who: Reader, session: SessionRowDep, db: SessionDep):
 
 
 @router.get("/approvals", response_model=list[ApprovalOut],
-            summary="The approvals after `since`, oldest first (the MES polls this)")
+            summary="The approvals after `since` or `after` (a seq), in commit order "
+                    "(the MES polls this with `after`)")
 def list_approvals(who: Reader, db: SessionDep,
-                   since: Annotated[Optional[datetime], Query()] = None,
+                   since: Annotated[Optional[datetime], Query(
+                       description="approvals approved after this time (RFC 3339)")] = None,
+                   after: Annotated[Optional[int], Query(
+                       ge=0, le=MAX_ID, description="approvals whose seq is above this: poll "
+                       "with the last seq read, and none is ever missed")] = None,
                    limit: Annotated[int, Query(ge=1, le=1000)] = 500):
-    return service.approvals_since(db=db, since=since, limit=limit)
+    return service.approvals_since(db=db, since=since, after=after, limit=limit)

@@ -119,3 +119,18 @@ class Approval(Base):
     document: Mapped[dict] = mapped_column()
     approved_by: Mapped[str] = mapped_column(String(120))
     approved_at: Mapped[datetime] = mapped_column(UTCDateTime, default=utcnow)
+    # the approval's place in commit order (from ApprovalSeq): a poller that
+    # asks for the approvals after the last seq it read never misses one
+    seq: Mapped[Optional[int]] = mapped_column(unique=True)
+
+
+class ApprovalSeq(Base):
+    """One row: the last approval sequence number.  An approval takes the
+    next one as its transaction's last statement; the row lock orders them as
+    their commits are ordered (ids and timestamps are taken earlier and can
+    commit out of order)."""
+
+    __tablename__ = "approval_seq"
+
+    id: Mapped[int] = mapped_column(primary_key=True)
+    n: Mapped[int] = mapped_column(default=0)

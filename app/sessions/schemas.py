@@ -105,3 +105,4 @@ class ApprovalOut(_Open):
     source: dict[str, Any]
     approved_by: str
     approved_at: str
+    seq: Optional[int] = None

@@ -30,7 +30,7 @@ from ..errors import Conflict, Invalid, NotFound, invalid_from_scenario_error
 from ..jobs import service as jobs
 from ..jobs.models import Job
 from ..workcells.models import Workcell
-from .models import Approval, PlanningSession, ReviewDoc, Revision
+from .models import Approval, ApprovalSeq, PlanningSession, ReviewDoc, Revision
 
 MAX_PAGE = 200
 
@@ -330,7 +330,8 @@ def task_plan(*, doc: ReviewDoc, k: int) -> list[Any]:
 
 
 def approval_dict(a: Approval) -> dict[str, Any]:
-    return dict(a.document, approved_by=a.approved_by, approved_at=rfc3339(a.approved_at))
+    return dict(a.document, approved_by=a.approved_by, approved_at=rfc3339(a.approved_at),
+                seq=a.seq)
 
 
 def approve(*, db: Session, principal: Principal, session: PlanningSession, revision: int,
@@ -388,9 +389,21 @@ def approve(*, db: Session, principal: Principal, session: PlanningSession, revi
                        current_revision=session.current_revision) from None
     audit(db=db, actor=principal.actor, action="session.approve", session_id=session.id,
           detail={"revision": revision, "choice": choice})
+    approval.seq = _next_approval_seq(db)  # the last statement: seq order is commit order
     db.commit()
     db.refresh(session)
     return approval
+
+
+def _next_approval_seq(db: Session) -> int:
+    n = db.execute(update(ApprovalSeq).where(ApprovalSeq.id == 1)
+                   .values(n=ApprovalSeq.n + 1).returning(ApprovalSeq.n)).scalar()
+    if n is None:  # a database made without the migrations (which insert the row)
+        db.add(ApprovalSeq(id=1, n=1))
+        db.flush()
+        n = 1
+    db.flush()
+    return int(n)
 
 
 def approval_of(*, db: Session, session: PlanningSession) -> Approval:
@@ -401,10 +414,14 @@ def approval_of(*, db: Session, session: PlanningSession) -> Approval:
 
 
 def approvals_since(*, db: Session, since: Optional[datetime] = None,
-                    limit: int = 500) -> list[dict[str, Any]]:
-    q = select(Approval).order_by(Approval.approved_at, Approval.id)
+                    after: Optional[int] = None, limit: int = 500) -> list[dict[str, Any]]:
+    """The approvals after a time (for people) or after a sequence number (for
+    pollers: ``after=<the last seq read>`` never misses one), in seq order."""
+    q = select(Approval).order_by(Approval.seq, Approval.id)
     if since is not None:
         q = q.where(Approval.approved_at > since)
+    if after is not None:
+        q = q.where(Approval.seq > after)
     return [approval_dict(a) for a in db.scalars(q.limit(max(1, min(limit, 1000))))]
 
 
