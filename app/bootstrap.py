@@ -3,14 +3,14 @@ tokens to try the API with (an operator's and an MES's), and the three
 case-study sessions, each made once whatever how often it runs.
 
 Secrets: the admin's password is ``FETCHWISE_ADMIN_PASSWORD`` or generated;
-what was generated is written once to ``credentials.txt`` in the data
-directory (mode 600, like the secret key next to it) so that every start
-can print how to log in; nothing is in the repository."""
+a generated password and the tokens are printed once, when they are made,
+and stored nowhere (the database keeps their hashes).  A token bootstrap
+made is never made again, even when it was revoked (the tokens table keeps
+every token's name); later starts say how to make new ones."""
 
 from __future__ import annotations
 
 import secrets
-from pathlib import Path
 
 from sqlalchemy import func, select
 
@@ -25,33 +25,24 @@ CASE_STUDY = ("case-loose", "case-tight", "case-mixed")
 TOKENS = (("scripts-run-operator", "operator"), ("scripts-run-mes", "mes"))
 
 
-def _credentials(settings: Settings) -> Path:
-    return settings.ensure_data_dir() / "credentials.txt"
-
-
-def _remember(path: Path, line: str) -> None:
-    with path.open("a") as f:
-        f.write(line + "\n")
-    path.chmod(0o600)
-
-
 def bootstrap(settings: Settings) -> list[str]:
-    """Make what is missing; return the lines that tell how to log in."""
+    """Make what is missing; return the lines that tell how to log in (the
+    secrets made by this call among them, never one made before)."""
     engine = make_engine(settings.db_url)
     factory = make_sessionmaker(engine)
-    creds = _credentials(settings)
+    made: list[str] = []
     try:
         with session_scope(factory) as db:
             if db.scalar(select(func.count()).select_from(User)) == 0:
                 password = settings.admin_password or secrets.token_urlsafe(12)
                 auth.create_user(db=db, name="admin", role="admin", password=password)
                 if not settings.admin_password:
-                    _remember(creds, f"admin password: {password}")
-            names = set(db.scalars(select(Token.name).where(Token.revoked_at.is_(None))))
+                    made.append(f"admin password: {password}")
+            ever = set(db.scalars(select(Token.name)))  # revoked ones too
             for name, role in TOKENS:
-                if name not in names:
+                if name not in ever:
                     _, secret = auth.create_token(db=db, name=name, role=role)
-                    _remember(creds, f"{role} token: {secret}")
+                    made.append(f"{role} token: {secret}")
         admin = Principal(name="admin", role="admin", kind="user")
         for preset in CASE_STUDY:
             with session_scope(factory) as db:
@@ -61,11 +52,17 @@ def bootstrap(settings: Settings) -> list[str]:
     finally:
         engine.dispose()
     url = f"http://{settings.host}:{settings.port}"
-    lines = [f"Fetchwise on {url}  (API {url}/api/v1/docs)"]
+    lines = [f"Fetchwise on {url}  (API {url}/api/v1/openapi.json, with a token)"]
     if settings.admin_password:
-        lines.append("admin password: from FETCHWISE_ADMIN_PASSWORD")
-    if creds.exists():
-        lines += ["credentials (" + str(creds) + "):"] + [
-            "  " + line for line in creds.read_text().splitlines()]
+        lines.append("the admin (user admin) logs in with FETCHWISE_ADMIN_PASSWORD")
+    if made:
+        lines += ["shown this once, stored nowhere (keep them now):"] + ["  " + m for m in made]
+    else:
+        lines.append("the admin password and the tokens were printed when they were made; "
+                     "make new tokens with: fetchwise admin create-token NAME --role ROLE")
+    old = settings.data_dir / "credentials.txt"
+    if old.exists():
+        lines.append(f"{old} (from an earlier version) holds secrets in plain text: "
+                     "delete it once you have them elsewhere")
     lines.append(f"try: curl -H \"Authorization: Bearer $TOKEN\" {url}/api/v1/sessions")
     return lines

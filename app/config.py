@@ -4,6 +4,7 @@ generated once and kept in the data directory when it is not given."""
 
 from __future__ import annotations
 
+import os
 import secrets
 from functools import cached_property
 from pathlib import Path
@@ -58,9 +59,28 @@ class Settings(BaseSettings):
             return self.secret_key
         path = self.ensure_data_dir() / "secret_key"
         if not path.exists():
-            path.write_text(secrets.token_urlsafe(48))
-            path.chmod(0o600)
+            write_secret(path, secrets.token_urlsafe(48))
         return path.read_text().strip()
+
+
+def write_secret(path: Path, text: str) -> bool:
+    """Create ``path`` holding ``text``, readable by its owner only from the
+    start (mode 600 at creation, never wider), and appearing whole: written
+    to a private temporary file, then hard-linked into place, so that a
+    reader never sees it half written.  False when ``path`` existed already
+    (another process made it first; its content stands)."""
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.{secrets.token_hex(4)}")
+    fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o600)
+    try:
+        with os.fdopen(fd, "w") as f:
+            f.write(text)
+        try:
+            os.link(tmp, path)
+        except FileExistsError:
+            return False
+        return True
+    finally:
+        tmp.unlink()
 
 
 def get_settings() -> Settings:

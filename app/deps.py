@@ -130,14 +130,18 @@ def cookie_principal(request: Request, db: Session) -> Optional[Principal]:
 def current_principal(request: Request, db: SessionDep,
                       credentials: Annotated[Optional[HTTPAuthorizationCredentials],
                                              Depends(_bearer)]) -> Principal:
-    """Who is asking; 401 without valid credentials, 429 after too many
-    failed checks from the same address."""
-    limiter = get_limiter(request)
-    key = client_key(request)
+    """Who is asking; 401 without valid credentials; a bad token gets 429
+    instead after too many failed checks from the same address."""
     if credentials is not None:
-        limiter.check(key)
+        # the token is checked first and only failures are throttled: bad
+        # tokens from an address (everyone behind one NAT) never lock out a
+        # good one; a 256-bit random token cannot be guessed, the limit only
+        # keeps a misconfigured or hostile client's failures cheap
         principal = auth_service.authenticate_token(db=db, secret=credentials.credentials)
         if principal is None:
+            limiter = get_limiter(request)
+            key = client_key(request)
+            limiter.check(key)   # 429 while the address is blocked
             limiter.failed(key)
             raise Unauthorized("the token is invalid or revoked",
                                headers={"WWW-Authenticate": 'Bearer error="invalid_token"'})

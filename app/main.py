@@ -10,14 +10,15 @@ import logging
 from typing import Any, Optional
 
 from fastapi import APIRouter, FastAPI
-from fastapi.responses import JSONResponse
+from fastapi.openapi.docs import get_swagger_ui_html
+from fastapi.responses import HTMLResponse, JSONResponse
 from sqlalchemy import text
 from starlette.exceptions import HTTPException as StarletteHTTPException
 from starlette.types import ASGIApp, Message, Receive, Scope, Send
 
 from .config import Settings
 from .db import make_engine, make_sessionmaker
-from .deps import RateLimiter
+from .deps import RateLimiter, Reader
 from .errors import PROBLEM, install_handlers
 
 log = logging.getLogger("fetchwise.app")
@@ -114,7 +115,7 @@ def create_app(settings: Optional[Settings] = None) -> FastAPI:
     settings = settings or Settings()
     engine = make_engine(settings.db_url)
     app = FastAPI(title="Fetchwise", version=_version(), description=DESCRIPTION,
-                  openapi_url=f"{API}/openapi.json", docs_url=f"{API}/docs", redoc_url=None)
+                  openapi_url=None, docs_url=None, redoc_url=None)  # served below, with credentials
     app.state.settings = settings
     app.state.engine = engine
     app.state.sessionmaker = make_sessionmaker(engine)
@@ -134,6 +135,19 @@ def create_app(settings: Optional[Settings] = None) -> FastAPI:
               history_router, auth_router):
         api.include_router(r)
     app.include_router(api)
+
+    # the OpenAPI document and its docs page need credentials like every
+    # route (api.md): any role.  A browser's Swagger UI fetches the document
+    # with the page's cookie (the pages' login); with a bearer token, fetch
+    # it with curl (docs/api.md).
+    @app.get(f"{API}/openapi.json", include_in_schema=False)
+    def openapi_document(who: Reader) -> JSONResponse:
+        return JSONResponse(app.openapi())
+
+    @app.get(f"{API}/docs", include_in_schema=False)
+    def openapi_docs(who: Reader) -> HTMLResponse:
+        return get_swagger_ui_html(openapi_url=f"{API}/openapi.json",
+                                   title="Fetchwise API")
 
     @app.get("/healthz", tags=["health"], summary="The process answers")
     def healthz() -> dict[str, str]:

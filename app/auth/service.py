@@ -153,11 +153,19 @@ def revoke_token(*, db: Session, token_id: int) -> Token:
 
 
 def authenticate_token(*, db: Session, secret: str) -> Optional[Principal]:
-    """The token's principal when ``secret`` is a live token, else None."""
+    """The token's principal when ``secret`` is a live token (not revoked,
+    and its creating user, if any, is active), else None."""
     if not secret or len(secret) > 200:
         return None
-    token = db.scalar(select(Token).where(Token.token_hash == hash_secret(secret)))
-    if token is None or token.revoked_at is not None:
+    row = db.execute(select(Token, User.active)
+                     .outerjoin(User, Token.created_by == User.id)
+                     .where(Token.token_hash == hash_secret(secret))).first()
+    if row is None:
+        return None
+    token, creator_active = row
+    # a token a person made lives while that person is active (created_by
+    # empty: made on the command line or by bootstrap, tied to nobody)
+    if token.revoked_at is not None or (token.created_by is not None and not creator_active):
         return None
     now = utcnow()
     if token.last_used_at is None or now - token.last_used_at > LAST_USED_EVERY:

@@ -31,7 +31,13 @@ def get_job(who: Reader, job: JobDep) -> Any:
             responses={200: {"content": {"text/event-stream": {}},
                              "description": "\"progress\" events (data: JOB) while it changes, "
                                             "then one \"done\" event (data: JOB)"}})
-async def job_events(who: Reader, job_id: IdPath, request: Request) -> EventSourceResponse:
+async def job_events(who: Reader, job_id: IdPath, request: Request,
+                     db: SessionDep) -> EventSourceResponse:
+    # the stream outlives this function: end the request's session (the
+    # credential check's transaction) now, whenever the dependency's cleanup
+    # runs, so that an open stream holds no connection; each poll below
+    # opens and closes its own short session
+    await anyio.to_thread.run_sync(db.close)
     factory = request.app.state.sessionmaker
 
     def read() -> dict | None:

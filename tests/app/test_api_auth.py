@@ -45,8 +45,10 @@ ROLES = {
     ("GET", f"{V}/tokens"): {A},
     ("POST", f"{V}/tokens"): {A},
     ("DELETE", f"{V}/tokens/{{token_id}}"): {A},
+    ("GET", f"{V}/openapi.json"): ALL,
+    ("GET", f"{V}/docs"): ALL,
 }
-PUBLIC = {"/healthz", "/readyz", f"{V}/openapi.json", f"{V}/docs", "/docs/oauth2-redirect"}
+PUBLIC = {"/healthz", "/readyz"}
 
 
 def app_routes(app):
@@ -105,9 +107,9 @@ def test_public_routes(api):
     assert api.client.get("/healthz").json() == {"status": "ok"}
     r = api.client.get("/readyz")
     assert r.status_code == 200 and r.json()["database"] == "ok"
-    doc = api.client.get(f"{V}/openapi.json").json()
+    doc = api.get(f"{V}/openapi.json", role="mes").json()
     assert "/api/v1/sessions" in doc["paths"]
-    assert api.client.get(f"{V}/docs").status_code == 200
+    assert api.get(f"{V}/docs", role="mes").status_code == 200
 
 
 def test_readyz_503_when_the_database_is_gone(tmp_path):
@@ -170,8 +172,8 @@ def test_failed_token_checks_are_rate_limited(api):
     r = api.client.get(f"{V}/sessions", headers=bad)
     assert r.headers["content-type"].startswith("application/problem+json")
     assert int(r.headers["retry-after"]) >= 1
-    # the limit is on the address: even a good token waits
-    assert api.get(f"{V}/sessions").status_code == 429
+    # only failures are throttled: a good token from the same address passes
+    assert api.get(f"{V}/sessions").status_code == 200
 
 
 def test_rate_limiter_window():

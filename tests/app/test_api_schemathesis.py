@@ -17,7 +17,8 @@ _api = make_api(Path(tempfile.mkdtemp(prefix="fetchwise-fuzz-")), immediate=Fals
 # a session and a workcell to find, so that some requests get past the 404s
 _api.post("/api/v1/sessions", json={"preset": "case-loose"})
 
-schema = (schemathesis.openapi.from_asgi("/api/v1/openapi.json", _api.app)
+schema = (schemathesis.openapi.from_asgi("/api/v1/openapi.json", _api.app,
+                                         headers=_api.h("admin"))
           # a live event stream of a queued job never ends; revoking the
           # fuzzer's own token would end the run (both tested elsewhere)
           .exclude(path="/api/v1/jobs/{job_id}/events")
