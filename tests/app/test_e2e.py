@@ -26,6 +26,8 @@ import pytest
 
 from planner.presets import random_document
 
+from .worker_fixtures import wait_for
+
 ROOT = Path(__file__).resolve().parents[2]
 FETCHWISE = str(Path(sys.executable).with_name("fetchwise"))
 API = "/api/v1"
@@ -41,17 +43,6 @@ def free_port() -> int:
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))
         return s.getsockname()[1]
-
-
-def wait_for(predicate, timeout: float, what: str, step: float = 0.05):
-    deadline = time.monotonic() + timeout
-    while True:
-        value = predicate()
-        if value:
-            return value
-        if time.monotonic() > deadline:
-            raise AssertionError(f"timed out after {timeout} s waiting for {what}")
-        time.sleep(step)
 
 
 class Service:
@@ -96,7 +87,7 @@ class Service:
             except httpx.HTTPError:
                 return False
 
-        wait_for(up, 20, "fetchwise serve", step=0.1)
+        wait_for(up, 20, what="fetchwise serve", step=0.1)
 
     def start_worker(self) -> None:
         self._start("worker", ["worker", "--processes", "1"])
@@ -153,7 +144,7 @@ def planned_review(c: httpx.Client, sid: int, n: int, timeout: float = 20) -> di
         assert r.status_code in (200, 202), r.text
         return r.json() if r.status_code == 200 else None
 
-    return wait_for(ready, timeout, f"the review of session {sid} revision {n}", step=0.1)
+    return wait_for(ready, timeout, what=f"the review of session {sid} revision {n}", step=0.1)
 
 
 def follow_events(c: httpx.Client, job_id: int, timeout: float = 20) -> list[tuple[str, dict]]:
