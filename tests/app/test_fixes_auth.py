@@ -22,7 +22,8 @@ from app.auth.models import Token, User
 from app.config import Settings
 from app.db import Base, make_engine, make_sessionmaker
 
-from .test_e2e import Service, wait_for
+from .test_e2e import Service
+from .worker_fixtures import wait_for
 
 V = "/api/v1"
 
@@ -61,7 +62,7 @@ def test_twenty_open_event_streams_leave_the_database_to_others(tmp_path):
             t = threading.Thread(target=stream, daemon=True)
             t.start()
             threads.append(t)
-        wait_for(lambda: len(opened) == 20, 15, "20 open event streams", step=0.05)
+        wait_for(lambda: len(opened) == 20, 15, what="20 open event streams", step=0.05)
         assert opened == [200] * 20
         with svc.client("mes") as c:
             t0 = time.monotonic()
