@@ -60,9 +60,5 @@ def bootstrap(settings: Settings) -> list[str]:
     else:
         lines.append("the admin password and the tokens were printed when they were made; "
                      "make new tokens with: fetchwise admin create-token NAME --role ROLE")
-    old = settings.data_dir / "credentials.txt"
-    if old.exists():
-        lines.append(f"{old} (from an earlier version) holds secrets in plain text: "
-                     "delete it once you have them elsewhere")
     lines.append(f"try: curl -H \"Authorization: Bearer $TOKEN\" {url}/api/v1/sessions")
     return lines

@@ -21,6 +21,8 @@ import sys
 from pathlib import Path
 from typing import Optional, Sequence
 
+from planner.cli import _positive_int  # the same check and message as the planner's options
+
 EXIT_OK, EXIT_ERROR, EXIT_USAGE = 0, 1, 2
 # the BLAS/OpenMP pools are sized when numpy loads: one thread per process,
 # the parallelism is the worker processes and the review's re-solve pool
@@ -28,20 +30,10 @@ THREAD_VARS = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS")
 ROOT = Path(__file__).resolve().parent.parent
 
 
-def _positive_int(text: str) -> int:
-    try:
-        n = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a whole number, got {text!r}") from None
-    if n < 1:
-        raise argparse.ArgumentTypeError(f"must be at least 1, got {n}")
-    return n
-
-
 def _port(text: str) -> int:
     n = _positive_int(text)
     if n > 65535:
-        raise argparse.ArgumentTypeError(f"must be at most 65535, got {n}")
+        raise argparse.ArgumentTypeError(f"{text!r} is not at most 65535")
     return n
 
 

@@ -25,10 +25,8 @@ Targets (issue 7): reads p95 < 50 ms with 20 clients while a job plans,
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import socket
-import statistics
 import subprocess
 import sys
 import tempfile

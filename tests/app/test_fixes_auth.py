@@ -13,8 +13,6 @@ import threading
 import time
 from pathlib import Path
 
-import httpx
-import pytest
 from sqlalchemy import select
 
 from app.auth import service as auth_service

@@ -24,7 +24,7 @@ from app.errors import Conflict
 from app.jobs import service as jobs
 from app.jobs.models import Job
 from app.sessions import service as sessions
-from app.sessions.models import Approval, PlanningSession, ReviewDoc, Revision
+from app.sessions.models import Approval, PlanningSession, ReviewDoc
 from app.workcells import service as workcells
 from app.worker.planning import run_plan_job
 from app.worker.queue import get_tasks, pending_job_ids

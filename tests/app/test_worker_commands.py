@@ -13,11 +13,10 @@ import threading
 import time
 
 import httpx
-from sqlalchemy import create_engine, inspect, select, update
+from sqlalchemy import create_engine, inspect
 
 from app.auth import service as auth
 from app.db import make_engine, make_sessionmaker, session_scope
-from app.jobs.models import Job
 
 from .worker_fixtures import FETCHWISE, ROOT, hash_of, wait_for
 from planner.presets import random_document

@@ -14,11 +14,9 @@ from __future__ import annotations
 import signal
 import time
 
-import pytest
 from sqlalchemy import func, select
 
 from app.jobs import service as jobs
-from app.jobs.models import Job
 from app.sessions.models import PlanRow, ReviewDoc
 from planner.presets import random_document
 

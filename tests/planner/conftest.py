@@ -88,3 +88,19 @@ def problems_of() -> Callable[[dict[str, Any]], list[Problem]]:
 @pytest.fixture
 def parse() -> Callable[[dict[str, Any]], Scenario]:
     return parse_scenario
+
+
+@pytest.fixture
+def counted(monkeypatch):
+    """The scenarios planner.review.review was called on, in order."""
+    import planner.review
+
+    calls = []
+    real = planner.review.review
+
+    def counting(inst, **kw):
+        calls.append(inst.scenario)
+        return real(inst, **kw)
+
+    monkeypatch.setattr(planner.review, "review", counting)
+    return calls

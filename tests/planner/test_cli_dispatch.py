@@ -9,7 +9,7 @@ import io
 import json
 import sys
 import time
-from datetime import datetime, timezone
+from datetime import datetime
 
 import pytest
 

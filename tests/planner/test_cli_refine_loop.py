@@ -19,7 +19,6 @@ from pathlib import Path
 
 import pytest
 
-import planner.review
 from planner import cli
 from planner.cli import main
 from planner.plan import Instance, evaluate
@@ -111,15 +110,8 @@ def test_approve_k_is_the_current_revision(capsys, monkeypatch):
     assert doc["approved"]["revision"] == 1 and doc["approved"]["choice"] == 2
 
 
-def test_a_revision_with_known_constraints_reuses_their_review(capsys, monkeypatch):
-    calls = []
-    real = planner.review.review
-
-    def counting(inst, **kw):
-        calls.append(inst.scenario)
-        return real(inst, **kw)
-
-    monkeypatch.setattr(planner.review, "review", counting)
+def test_a_revision_with_known_constraints_reuses_their_review(capsys, monkeypatch, counted):
+    calls = counted
     rc, text, doc = refine(capsys, monkeypatch, "x2 g1", "goto 0", "undo", "x2 g1; x2 g1",
                            "history", "quit")
     assert rc == 0

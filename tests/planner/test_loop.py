@@ -36,19 +36,6 @@ def inst0():
     return Instance.build(cli.load(PRESET, samples=SAMPLES))
 
 
-@pytest.fixture
-def counted(monkeypatch):
-    """The scenarios planner.review.review was called on, in order."""
-    calls = []
-    real = planner.review.review
-
-    def counting(inst, **kw):
-        calls.append(inst.scenario)
-        return real(inst, **kw)
-
-    monkeypatch.setattr(planner.review, "review", counting)
-    return calls
-
 
 def recorded(scenario):
     """A session driven on a bare History: inputs, undo, goto, undo after
