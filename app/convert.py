@@ -64,8 +64,9 @@ def review_rows(rv: Review, inst: Instance, *, revision_id: int, revision_number
     created_at = rfc3339(planned_at)
     document = json_safe({**rv.to_dict(), "revision": revision_number})
     dispatches = [json_safe(dispatch_document(inst, p, created_at=created_at, version=version,
-                                              revision=revision_number, choice=k))
-                  for k, p in enumerate(rv.diverse, 1)]
+                                              revision=revision_number, choice=k,
+                                              steps=steps))
+                  for k, (p, steps) in enumerate(zip(rv.diverse, rv.task_plans), 1)]
     doc = ReviewDoc(revision_id=revision_id, status=rv.result.status.value, document=document,
                     dispatches=dispatches, scenario_hash=scenario_hash, created_at=planned_at)
     plans = [PlanRow(revision_id=revision_id, k=k, cost=float(p.cost),

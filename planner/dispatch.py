@@ -25,7 +25,10 @@ KIND = "fetchwise.dispatch"
 
 
 def dispatch_document(inst: Instance, plan: Evaluation, *, created_at: str, version: str,
-                      revision: Optional[int] = None, choice: Optional[int] = None) -> dict[str, Any]:
+                      revision: Optional[int] = None, choice: Optional[int] = None,
+                      steps: Optional[list[dict[str, Any]]] = None) -> dict[str, Any]:
+    """``steps`` is the plan's task plan when the caller has it already (a
+    review computes every diverse plan's); else it is computed here."""
     s = inst.scenario
     loc_name = {loc.id: loc.name for loc in s.locations}
     items = {it.id: it for it in s.items}
@@ -62,7 +65,7 @@ def dispatch_document(inst: Instance, plan: Evaluation, *, created_at: str, vers
         "cost": {"total": plan.cost, "human": plan.human_cost, "robot": plan.robot_cost},
         "robot": {"start": s.robot.start, "start_name": loc_name[s.robot.start],
                   "start_time": s.robot.start_time, "goals": robot_goals,
-                  "steps": task_plan(inst, plan.actions)},
+                  "steps": task_plan(inst, plan.actions) if steps is None else steps},
         "person": {"goals": person_goals},
         "plan": plan.to_dict(),
     }

@@ -247,6 +247,7 @@ class Refinement:
                                                     f"Plan 1 to {len(rv.diverse)}")])
         plan = rv.diverse[k - 1]
         dispatch = dispatch_document(self.instance(n), plan, revision=n, choice=k,
-                                     created_at=created_at, version=version)
+                                     created_at=created_at, version=version,
+                                     steps=rv.task_plans[k - 1] if rv.task_plans else None)
         return {"revision": n, "choice": k, "plan": plan.to_dict(), "dispatch": dispatch,
                 "task_plan": dispatch["robot"]["steps"]}

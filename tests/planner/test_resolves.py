@@ -218,3 +218,13 @@ def test_a_plan_difference_shows_offsetting_parts_and_ignores_rounding():
     big = 1e9
     assert compare(ev(big, big, 0.0), ev(big * (1 + 1e-12), big * (1 + 1e-12), 0.0)).same
     assert not compare(ev(100.0, 100.0, 0.0), ev(100.5, 100.5, 0.0)).same
+
+
+def test_a_dispatch_from_the_reviews_task_plans_equals_one_computed_afresh():
+    from planner.dispatch import dispatch_document
+
+    inst = Instance.build(load_preset("case-mixed"))
+    rv = review(inst, workers=1)
+    for k, (plan, steps) in enumerate(zip(rv.diverse, rv.task_plans), 1):
+        kw = dict(created_at="2026-12-15T00:00:00Z", version="0", revision=0, choice=k)
+        assert dispatch_document(inst, plan, steps=steps, **kw) == dispatch_document(inst, plan, **kw)
