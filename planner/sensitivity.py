@@ -254,6 +254,7 @@ def run_tasks(inst: Instance, tasks: Sequence[tuple], *, workers: Optional[int] 
         for i in range(len(tasks)):  # what the pool never took (broken, or cancelled first)
             if results[i] is None:
                 here(i)  # after a cancel: at once, with its seeded plan
+        report(len(tasks) - 1)  # the last word: every task done
         finished = True
     finally:
         with cond:

@@ -115,9 +115,10 @@ def test_progress_reaches_the_callback_twice_a_second_in_every_phase():
     assert max(b - a for a, b in zip(times, times[1:])) < 0.75
 
 
-def test_progress_during_a_review_names_the_resolve_phases():
+@pytest.mark.parametrize("workers", [1, 2])
+def test_progress_during_a_review_names_the_resolve_phases(workers):
     seen = []
-    review(Instance.build(load_preset("case-mixed")), workers=1,
+    review(Instance.build(load_preset("case-mixed")), workers=workers,
            callbacks=FunctionCallbacks(lambda p: seen.append(p)))
     phases = {p.phase for p in seen}
     assert {"search", "sensitivity", "counterfactuals"} <= phases
