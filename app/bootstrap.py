@@ -52,7 +52,8 @@ def bootstrap(settings: Settings) -> list[str]:
     finally:
         engine.dispose()
     url = f"http://{settings.host}:{settings.port}"
-    lines = [f"Fetchwise on {url}  (API {url}/api/v1/openapi.json, with a token)"]
+    lines = [f"Fetchwise REST API v1 on {url}/api/v1  (its OpenAPI document: "
+             f"{url}/api/v1/openapi.json, with a token; no browser pages yet)"]
     if settings.admin_password:
         lines.append("the admin (user admin) logs in with FETCHWISE_ADMIN_PASSWORD")
     if made:

@@ -155,6 +155,11 @@ def install_handlers(app: FastAPI) -> None:
         detail = exc.detail if isinstance(exc.detail, str) else ""
         if detail == title_for(exc.status_code) or detail in ("Not Found", "Method Not Allowed"):
             detail = ""
+        if exc.status_code == 404 and not detail:
+            # no such route: say where the routes are (the paths only, which
+            # the public documentation says too)
+            detail = (f"no route {request.url.path}; the REST API v1 is under /api/v1 "
+                      "(its OpenAPI document: GET /api/v1/openapi.json, with a token)")
         return problem(exc.status_code, detail=detail,
                        headers=getattr(exc, "headers", None))
 
