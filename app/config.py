@@ -34,6 +34,8 @@ class Settings(BaseSettings):
     worker_nice: int = Field(10, ge=0, le=19, description="how much lower the planning "
                              "workers' CPU priority is than the app's (0: the same)")
     max_body_bytes: int = 1 << 20
+    https_only: bool = Field(False, description="send the pages' cookies only over HTTPS "
+                             "(set it behind a TLS proxy)")
     queue_name: str = "fetchwise"
     huey_immediate: bool = Field(False, description="run jobs in the web process (tests only)")
 

@@ -5,7 +5,8 @@ the rate limit on credential checks, and lookup-or-404 dependencies.
 Credentials are checked in one place for the API and the pages: an
 ``Authorization: Bearer`` token, or the browser's session cookie (a user id
 in Starlette's signed session, when the pages' SessionMiddleware is
-installed; its CSRF check comes with the pages)."""
+installed; an unsafe method with the cookie also needs the page's CSRF
+token, app.web)."""
 
 from __future__ import annotations
 
@@ -148,6 +149,14 @@ def current_principal(request: Request, db: SessionDep,
         return principal
     principal = cookie_principal(request, db)
     if principal is not None:
+        if request.method not in ("GET", "HEAD", "OPTIONS"):
+            # the browser's cookie rides along on any site's request: a
+            # change through the API with it needs the pages' CSRF token
+            from .web import CSRF_HEADER, csrf_matches
+
+            if not csrf_matches(request, request.headers.get(CSRF_HEADER)):
+                raise Forbidden("a request signed in by the session cookie needs the "
+                                "X-CSRF-Token header of the page")
         return principal
     raise Unauthorized("credentials are needed: Authorization: Bearer TOKEN",
                        headers={"WWW-Authenticate": "Bearer"})

@@ -11,11 +11,11 @@ traceback goes to the log, never to the client."""
 from __future__ import annotations
 
 import logging
-from typing import Any, Optional
+from typing import Any, Callable, Optional
 
 from fastapi import FastAPI, Request
 from fastapi.exceptions import RequestValidationError
-from fastapi.responses import JSONResponse
+from fastapi.responses import JSONResponse, Response
 from starlette.exceptions import HTTPException as StarletteHTTPException
 
 from planner.scenario import ScenarioError, format_loc
@@ -131,30 +131,52 @@ def _validation_message(e: dict) -> str:
     return msg
 
 
-def install_handlers(app: FastAPI) -> None:
-    """Register the problem+json handlers on ``app``."""
+def is_page(request: Request) -> bool:
+    """A browser page (HTML errors) rather than the API or a health check."""
+    path = request.url.path
+    return not (path.startswith("/api") or path in ("/healthz", "/readyz", "/metrics"))
+
+
+def install_handlers(app: FastAPI,
+                     html: Optional[Callable[[Request, AppError], Response]] = None) -> None:
+    """Register the problem+json handlers on ``app``; with ``html``, errors
+    of the pages (:func:`is_page`) are answered by ``html(request, error)``."""
+
+    def page(request: Request) -> bool:
+        return html is not None and is_page(request)
 
     @app.exception_handler(AppError)
-    async def _app_error(request: Request, exc: AppError) -> JSONResponse:
+    async def _app_error(request: Request, exc: AppError) -> Response:
+        if page(request):
+            return html(request, exc)
         return problem(exc.status, title=exc.title, detail=exc.detail, errors=exc.errors,
                        headers=exc.headers or None, **exc.extra)
 
     @app.exception_handler(ScenarioError)
-    async def _scenario_error(request: Request, exc: ScenarioError) -> JSONResponse:
+    async def _scenario_error(request: Request, exc: ScenarioError) -> Response:
         err = invalid_from_scenario_error(exc)
+        if page(request):
+            return html(request, err)
         return problem(422, title=err.title, detail=err.detail, errors=err.errors)
 
     @app.exception_handler(RequestValidationError)
-    async def _validation(request: Request, exc: RequestValidationError) -> JSONResponse:
+    async def _validation(request: Request, exc: RequestValidationError) -> Response:
         errors = [{"loc": request_loc(e.get("loc", ())), "msg": _validation_message(e)}
                   for e in exc.errors()]
+        if page(request):
+            return html(request, Invalid("the request is invalid", errors=errors))
         return problem(422, detail="the request is invalid", errors=errors)
 
     @app.exception_handler(StarletteHTTPException)
-    async def _http(request: Request, exc: StarletteHTTPException) -> JSONResponse:
+    async def _http(request: Request, exc: StarletteHTTPException) -> Response:
         detail = exc.detail if isinstance(exc.detail, str) else ""
         if detail == title_for(exc.status_code) or detail in ("Not Found", "Method Not Allowed"):
             detail = ""
+        if page(request):
+            if exc.status_code == 404 and not detail:
+                detail = f"there is no page {request.url.path}"
+            return html(request, AppError(detail, status=exc.status_code,
+                                          headers=getattr(exc, "headers", None)))
         if exc.status_code == 404 and not detail:
             # no such route: say where the routes are (the paths only, which
             # the public documentation says too)
@@ -164,6 +186,12 @@ def install_handlers(app: FastAPI) -> None:
                        headers=getattr(exc, "headers", None))
 
     @app.exception_handler(Exception)
-    async def _internal(request: Request, exc: Exception) -> JSONResponse:
+    async def _internal(request: Request, exc: Exception) -> Response:
         log.exception("unhandled error on %s %s", request.method, request.url.path)
+        if page(request):
+            try:
+                return html(request, AppError("an internal error occurred; it has been "
+                                              "logged", status=500))
+            except Exception:  # the error page itself failed
+                log.exception("the error page failed")
         return problem(500, detail="an internal error occurred; it has been logged")

@@ -12,6 +12,8 @@ from typing import Any, Optional
 from fastapi import APIRouter, FastAPI
 from fastapi.openapi.docs import get_swagger_ui_html
 from fastapi.responses import HTMLResponse, JSONResponse
+from fastapi.staticfiles import StaticFiles
+from starlette.middleware.sessions import SessionMiddleware
 from sqlalchemy import text
 from starlette.exceptions import HTTPException as StarletteHTTPException
 from starlette.types import ASGIApp, Message, Receive, Scope, Send
@@ -120,8 +122,14 @@ def create_app(settings: Optional[Settings] = None) -> FastAPI:
     app.state.engine = engine
     app.state.sessionmaker = make_sessionmaker(engine)
     app.state.limiter = RateLimiter()
-    install_handlers(app)
+    from .web import SESSION_COOKIE, SESSION_MAX_AGE_S, STATIC_DIR, error_page
+
+    install_handlers(app, html=error_page)
+    # the signed session cookie of the pages: it holds only the user id
+    app.add_middleware(SessionMiddleware, secret_key=settings.key, session_cookie=SESSION_COOKIE,
+                       max_age=SESSION_MAX_AGE_S, same_site="lax", https_only=settings.https_only)
     app.add_middleware(BodyLimit, max_bytes=settings.max_body_bytes)
+    app.mount("/static", StaticFiles(directory=str(STATIC_DIR)), name="static")
 
     from .auth.api import router as auth_router
     from .history.api import router as history_router
@@ -135,6 +143,13 @@ def create_app(settings: Optional[Settings] = None) -> FastAPI:
               history_router, auth_router):
         api.include_router(r)
     app.include_router(api)
+
+    from .auth.pages import router as auth_pages
+    from .history.pages import router as history_pages
+    from .sessions.pages import router as session_pages
+
+    for r in (auth_pages, session_pages, history_pages):
+        app.include_router(r)
 
     # the OpenAPI document and its docs page need credentials like every
     # route (api.md): any role.  A browser's Swagger UI fetches the document

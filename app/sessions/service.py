@@ -30,7 +30,7 @@ from ..errors import Conflict, Invalid, NotFound, invalid_from_scenario_error
 from ..jobs import service as jobs
 from ..jobs.models import Job
 from ..workcells.models import Workcell
-from .models import Approval, ApprovalSeq, PlanningSession, ReviewDoc, Revision
+from .models import Approval, ApprovalSeq, PlanningSession, PlanRow, ReviewDoc, Revision
 
 MAX_PAGE = 200
 
@@ -429,3 +429,41 @@ def scenario_of(*, db: Session, session: PlanningSession,
                 revision: Optional[int] = None) -> dict[str, Any]:
     n = session.current_revision if revision is None else revision
     return revision_row(db=db, session=session, number=n).scenario
+
+
+# -- what the pages list ----------------------------------------------------------
+
+def overview(*, db: Session, status: Optional[str] = None, limit: int = 50,
+             cursor: Optional[str] = None) -> dict[str, Any]:
+    """The sessions page: each session with its goal count, its current
+    revision's job and Plan 1 cost, and its approval (who, when, which plan).
+    A fixed number of queries per page, whatever its length."""
+    page = list_sessions(db=db, status=status, limit=limit, cursor=cursor)
+    ids = [s["id"] for s in page["items"]]
+    if not ids:
+        return page
+    current = {(s["id"], s["current_revision"]) for s in page["items"]}
+    revs = {(r.session_id, r.number): r for r in db.scalars(
+        select(Revision).where(Revision.session_id.in_(ids))) if (r.session_id, r.number)
+        in current}
+    rev_ids = [r.id for r in revs.values()]
+    plan1 = {p.revision_id: p for p in db.scalars(
+        select(PlanRow).where(PlanRow.revision_id.in_(rev_ids), PlanRow.k == 1))}
+    latest_job: dict[int, Job] = {}
+    for j in db.scalars(select(Job).where(Job.revision_id.in_(rev_ids)).order_by(Job.id)):
+        latest_job[j.revision_id] = j
+    approvals = {a.session_id: a for a in db.scalars(
+        select(Approval).where(Approval.session_id.in_(ids)))}
+    for s in page["items"]:
+        rev = revs.get((s["id"], s["current_revision"]))
+        p = plan1.get(rev.id) if rev is not None else None
+        job = latest_job.get(rev.id) if rev is not None else None
+        a = approvals.get(s["id"])
+        s.update(goals=len(rev.scenario.get("goals", [])) if rev is not None else None,
+                 cost=p.cost if p is not None else None,
+                 skipped=len(p.skipped) if p is not None else None,
+                 job=jobs.job_dict(job) if job is not None else None,
+                 approval=None if a is None else {
+                     "choice": a.choice, "revision": a.revision, "approved_by": a.approved_by,
+                     "approved_at": rfc3339(a.approved_at)})
+    return page
