@@ -52,10 +52,11 @@ def bootstrap(settings: Settings) -> list[str]:
     finally:
         engine.dispose()
     url = f"http://{settings.host}:{settings.port}"
-    lines = [f"Fetchwise REST API v1 on {url}/api/v1  (its OpenAPI document: "
-             f"{url}/api/v1/openapi.json, with a token; no browser pages yet)"]
+    lines = [f"Fetchwise on {url}/  (sign in as admin; add operators on {url}/admin/users)",
+             f"REST API v1 on {url}/api/v1  (its OpenAPI document: {url}/api/v1/openapi.json, "
+             "with a token or signed in)"]
     if settings.admin_password:
-        lines.append("the admin (user admin) logs in with FETCHWISE_ADMIN_PASSWORD")
+        lines.append("the admin (user admin) signs in with FETCHWISE_ADMIN_PASSWORD")
     if made:
         lines += ["shown this once, stored nowhere (keep them now):"] + ["  " + m for m in made]
     else:

@@ -73,15 +73,21 @@ def concrete(path: str) -> str:
     return re.sub(r"\{[a-z_]+\}", "999999", path.replace("{name}", "case-mixed"))
 
 
+def api_routes(app):
+    """The API's routes and the health checks (the pages have their own
+    table in test_pages_roles.py)."""
+    return {r for r in app_routes(app) if r[1].startswith("/api/") or r[1] in PUBLIC}
+
+
 def test_every_route_is_listed(api):
-    routes = app_routes(api.app)
+    routes = api_routes(api.app)
     unlisted = {r for r in routes if r not in ROLES and r[1] not in PUBLIC}
     assert not unlisted, f"routes without a role entry: {sorted(unlisted)}"
     assert set(ROLES) <= routes
 
 
 def test_every_route_needs_credentials(api):
-    for method, path in sorted(app_routes(api.app)):
+    for method, path in sorted(api_routes(api.app)):
         if path in PUBLIC:
             continue
         r = api.client.request(method, concrete(path), json={})
@@ -91,7 +97,7 @@ def test_every_route_needs_credentials(api):
 
 
 def test_wrong_role_is_403_on_every_route(api):
-    for method, path in sorted(app_routes(api.app)):
+    for method, path in sorted(api_routes(api.app)):
         if path in PUBLIC:
             continue
         for role in sorted(ALL - ROLES[(method, path)]):
