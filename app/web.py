@@ -61,6 +61,13 @@ def fmt_pct(p: Optional[float], digits: int = 0) -> str:
     return f"{text} %"
 
 
+def fmt_pct_range(lo: Optional[float], hi: Optional[float]) -> str:
+    """A 95 % interval of shares as ``92–95 %``."""
+    if lo is None or hi is None:
+        return "–"
+    return f"{fmt_pct(lo)[:-2]}–{fmt_pct(hi)}"
+
+
 def fmt_cost(x: Optional[float]) -> str:
     return "–" if x is None else f"{x:,.1f}"
 
@@ -73,7 +80,7 @@ def fmt_when(ts: Optional[str]) -> str:
 
 
 templates = Jinja2Templates(directory=str(TEMPLATES_DIR))
-templates.env.filters.update(mmss=fmt_mmss, pct=fmt_pct, cost=fmt_cost, when=fmt_when)
+templates.env.filters.update(mmss=fmt_mmss, pct=fmt_pct, pct_range=fmt_pct_range, cost=fmt_cost, when=fmt_when)
 templates.env.globals.update(csrf_field=CSRF_FIELD)
 
 

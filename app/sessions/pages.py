@@ -36,6 +36,7 @@ router = APIRouter(include_in_schema=False)
 
 STATUSES = ("planning", "ready", "infeasible", "failed", "approved")
 MAX_GOAL_ROWS = 60
+STRIP_W = 420                 # the goal strips' and their axis' width (SVG units)
 RELAX_STEP_S = 300.0          # the one-click "relax by 5 min" of the sensitivity table
 
 
@@ -331,7 +332,7 @@ def review_view(*, scenario: dict[str, Any], document: dict[str, Any],
             "p": p, "p_lo": lo, "p_hi": hi, "p_class": _p_class(p), "late": late,
             "attempted": pos is not None, "arrival": arrival,
             "strip": pictures.window_strip(g["t_min"], g["t_max"], arrival, t0=t0, t1=t1,
-                                           label=gid)})
+                                           width=STRIP_W, height=30, label=gid)})
     ids = [g["id"] for g in goals]
     columns = []
     diffs = document.get("diffs") or []
@@ -371,7 +372,7 @@ def review_view(*, scenario: dict[str, Any], document: dict[str, Any],
         "band_size": document.get("band_size"), "samples": (plan or {}).get("samples"),
         "sensitivity": rows, "relax_s": sens.get("relax_s", RELAX_STEP_S),
         "skipped": skipped, "infeasibility": document.get("infeasibility"),
-        "axis": pictures.time_axis(t0, t1),
+        "axis": pictures.time_axis(t0, t1, width=STRIP_W),
         "map": pictures.floor_map(scenario, steps, title=f"Floor map: the route of Plan {k}"),
         "gantt": pictures.gantt(steps, t0=t0, t1=t1, title=f"Task timeline of Plan {k}")
         if steps else None,

@@ -467,3 +467,27 @@ def test_unknown_pages_and_sessions_answer_404_as_a_page(site):
     sid = _new_preset(op, "case-loose")
     r = op.get(f"/sessions/{sid}/revisions/7")
     assert r.status_code == 404 and "revision" in r.text
+
+
+def test_an_infeasible_revision_explains_itself_and_a_suggestion_gets_out(site):
+    op = site["operator"]
+    sid = _new_preset(op, "case-tight")
+    op.get(f"/sessions/{sid}")
+    r = op.form(f"/sessions/{sid}/revise", {"base": "0", "x2.g1": "1",
+                                             "min_success.g1": "99.9"})
+    assert r.status_code == 303
+    rv = _review(site, sid, 1)
+    assert rv["status"] == "infeasible"
+    html = op.get(f"/sessions/{sid}").text
+    check_html(html)
+    assert 'data-testid="infeasibility"' in html and "min_success g1" in html
+    assert not _hooks(html, "approve")
+    suggestions = re.findall(r'<form method="post" action="/sessions/\d+/revise">(.*?)</form>',
+                             html[html.index('data-testid="infeasibility"'):], re.S)
+    texts = [s["text"] for s in rv["infeasibility"]["suggestions"]]
+    assert texts and all(t.replace("'", "&#39;") in html for t in texts)
+    # the first suggestion, as its button sends it
+    fields = dict(re.findall(r'name="([^"]+)" value="([^"]*)"', suggestions[0]))
+    fields.pop("csrf_token")
+    assert op.form(f"/sessions/{sid}/revise", fields).status_code == 303
+    assert _review(site, sid, 2)["status"] in ("optimal", "feasible")
