@@ -200,19 +200,49 @@ def _result(doc: Optional[ReviewDoc]) -> Optional[dict[str, Any]]:
 def revision_dict(db: Session, rev: Revision) -> dict[str, Any]:
     job = _job_of(db, rev)
     doc = db.scalar(select(ReviewDoc).where(ReviewDoc.revision_id == rev.id))
+    return _revision_out(rev, job, _result(doc))
+
+
+def _revision_out(rev: Revision, job: Optional[Job],
+                  result: Optional[dict[str, Any]]) -> dict[str, Any]:
     scen = rev.scenario
     return {"number": rev.number, "parent": rev.parent, "undo_of": rev.undo_of,
             "revert_to": rev.goto_of, "inputs": rev.inputs, "description": rev.description,
             "note": rev.note, "constraints": scen.get("constraints", {}),
             "goals": scen.get("goals", []), "created_at": rfc3339(rev.created_at),
             "created_by": rev.created_by, "scenario_hash": rev.scenario_hash,
-            "job": jobs.job_dict(job) if job is not None else None, "result": _result(doc)}
+            "job": jobs.job_dict(job) if job is not None else None, "result": result}
 
 
 def list_revisions(*, db: Session, session: PlanningSession) -> list[dict[str, Any]]:
-    revs = db.scalars(select(Revision).where(Revision.session_id == session.id)
-                      .order_by(Revision.number))
-    return [revision_dict(db, r) for r in revs]
+    """Every revision as revision_dict has it, in four queries whatever their
+    number (a review's result from its stored plan rows, not its document)."""
+    revs = list(db.scalars(select(Revision).where(Revision.session_id == session.id)
+                           .order_by(Revision.number)))
+    ids = [r.id for r in revs]
+    latest: dict[int, Job] = {}
+    for j in db.scalars(select(Job).where(Job.revision_id.in_(ids)).order_by(Job.id)):
+        latest[j.revision_id] = j
+    docs = {rid: (status, at) for rid, status, at in db.execute(
+        select(ReviewDoc.revision_id, ReviewDoc.status, ReviewDoc.created_at)
+        .where(ReviewDoc.revision_id.in_(ids)))}
+    plans: dict[int, list[tuple[int, float, list]]] = {}
+    for rid, k, cost, skipped in db.execute(
+            select(PlanRow.revision_id, PlanRow.k, PlanRow.cost, PlanRow.skipped)
+            .where(PlanRow.revision_id.in_(ids))):
+        plans.setdefault(rid, []).append((k, cost, skipped))
+    out = []
+    for rev in revs:
+        result = None
+        if rev.id in docs:
+            status, at = docs[rev.id]
+            rows = sorted(plans.get(rev.id, []))
+            first = rows[0] if rows and rows[0][0] == 1 else None
+            result = {"status": status, "cost": first[1] if first else None,
+                      "plans": len(rows), "skipped": first[2] if first else None,
+                      "planned_at": rfc3339(at)}
+        out.append(_revision_out(rev, latest.get(rev.id), result))
+    return out
 
 
 @dataclass(frozen=True)
