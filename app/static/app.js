@@ -20,9 +20,13 @@
     set("incumbent", fmtCost(p.incumbent_cost));
     set("gap", fmtPct(p.gap));
     set("elapsed", p.elapsed_s ? p.elapsed_s.toFixed(1) + " s" : "–");
+    set("tasks", p.tasks_total ? p.tasks_done + " of " + p.tasks_total : "–");
     box.setAttribute("data-status", job.status);
+    box.setAttribute("data-phase", p.phase || "");
     var bar = box.querySelector('[data-field="bar"]');
-    if (bar && p.gap !== null && p.gap !== undefined) { bar.value = Math.max(0, 1 - p.gap); }
+    if (!bar) { return; }
+    if (p.tasks_total) { bar.value = p.tasks_done / p.tasks_total; }          // re-solves
+    else if (p.gap !== null && p.gap !== undefined) { bar.value = Math.max(0, 1 - p.gap); }
   }
 
   function finished(job) {
@@ -41,7 +45,7 @@
           if (finished(job)) { window.clearInterval(timer); reloadSoon(); }
         })
         .catch(function () { /* the next poll tries again */ });
-    }, 1000);
+    }, 500);
   }
 
   function follow(box) {
