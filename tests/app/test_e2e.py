@@ -13,11 +13,7 @@
 from __future__ import annotations
 
 import json
-import os
-import signal
-import socket
 import subprocess
-import sys
 import time
 from pathlib import Path
 
@@ -25,108 +21,15 @@ import httpx
 import pytest
 
 from planner.presets import random_document
+from tests.live import FETCHWISE, ROOT, Service
 
 from .worker_fixtures import wait_for
-
-ROOT = Path(__file__).resolve().parents[2]
-FETCHWISE = str(Path(sys.executable).with_name("fetchwise"))
-API = "/api/v1"
 
 # plans in about a second (its progress is observable) with 3 diverse plans;
 # plan 2 leaves a goal to the person
 SCENARIO = random_document(7, 2, samples=300, window_minutes=(10, 25))
 # a second, quicker session for the restart test
 SMALL = random_document(6, 0, samples=200, window_minutes=(10, 25))
-
-
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
-class Service:
-    """The app and the worker as subprocesses on one data dir.  Each runs in
-    its own process group; stop() sends SIGTERM, waits, then SIGKILLs the
-    group (a worker's processes and reaper with it)."""
-
-    def __init__(self, data_dir: Path):
-        self.data_dir = data_dir
-        self.port = free_port()
-        self.url = f"http://127.0.0.1:{self.port}"
-        base = {k: v for k, v in os.environ.items() if not k.startswith("FETCHWISE_")}
-        self.env = dict(base, FETCHWISE_DATA_DIR=str(data_dir), FETCHWISE_WORKERS="1",
-                        FETCHWISE_HEARTBEAT_S="0.5", FETCHWISE_SOLVE_TIME_LIMIT="20")
-        self.procs: dict[str, subprocess.Popen] = {}
-        self.logs: list = []
-        self.run(["db", "upgrade"])
-        self.tokens = {role: self.run(["admin", "create-token", f"e2e-{role}", "--role", role])
-                       .stdout.strip() for role in ("mes", "operator")}
-
-    def run(self, args: list[str], timeout: float = 60) -> subprocess.CompletedProcess:
-        r = subprocess.run([FETCHWISE, *args], env=self.env, cwd=str(ROOT), capture_output=True,
-                           text=True, timeout=timeout)
-        assert r.returncode == 0, r.stderr
-        return r
-
-    def _start(self, name: str, args: list[str]) -> subprocess.Popen:
-        assert name not in self.procs or self.procs[name].poll() is not None
-        log = open(self.data_dir / f"{name}.log", "ab")
-        self.logs.append(log)
-        p = subprocess.Popen([FETCHWISE, *args], env=self.env, cwd=str(ROOT), stdout=log,
-                             stderr=subprocess.STDOUT, start_new_session=True)
-        self.procs[name] = p
-        return p
-
-    def start_app(self) -> None:
-        self._start("app", ["serve", "--port", str(self.port)])
-
-        def up():
-            try:
-                return httpx.get(self.url + "/healthz", timeout=1).status_code == 200
-            except httpx.HTTPError:
-                return False
-
-        wait_for(up, 20, what="fetchwise serve", step=0.1)
-
-    def start_worker(self) -> None:
-        self._start("worker", ["worker", "--processes", "1"])
-
-    def stop(self, name: str, timeout: float = 10) -> int | None:
-        """SIGTERM, then SIGKILL of the group after ``timeout``; the exit code
-        of a graceful stop, else None."""
-        p = self.procs.get(name)
-        if p is None:
-            return None
-        code = None
-        if p.poll() is None:
-            p.send_signal(signal.SIGTERM)
-            try:
-                code = p.wait(timeout)
-            except subprocess.TimeoutExpired:
-                code = None
-        else:
-            code = p.returncode
-        try:  # children (the worker's processes, its reaper) may outlive it
-            os.killpg(p.pid, signal.SIGKILL)
-        except ProcessLookupError:
-            pass
-        if p.poll() is None:
-            p.wait(5)
-        return code
-
-    def close(self) -> None:
-        for name in list(self.procs):
-            self.stop(name)
-        for log in self.logs:
-            log.close()
-
-    def client(self, role: str) -> httpx.Client:
-        return httpx.Client(base_url=self.url + API, timeout=10,
-                            headers={"Authorization": f"Bearer {self.tokens[role]}"})
-
-    def log(self, name: str) -> str:
-        return (self.data_dir / f"{name}.log").read_text(errors="replace")
 
 
 @pytest.fixture
