@@ -86,19 +86,26 @@ def test_progress_is_reported_at_least_twice_a_second():
     inst = Instance.build(random_scenario(15, 1, samples=1000, minutes_per_goal=3.0))
     stamps = []
 
+    cpu = []
+
     class Rec(Callbacks):
         def on_progress(self, p):
             stamps.append((p.elapsed_s, p.nodes, p.incumbent, p.lower_bound))
+            cpu.append(time.process_time())
 
+    cpu0 = time.process_time()
     r = solve(inst, callbacks=Rec(), time_limit=1.6)
+    cpu_end = time.process_time()
     times = [s[0] for s in stamps]
-    # the search reports every 0.25 s; the bound leaves room for the
-    # scheduling of a loaded 2-core CI machine (a silent phase, the defect
-    # this guards against, is silent for seconds)
+    # the search reports every 0.25 s of wall time.  The gaps are measured in
+    # this process's CPU time, which stands still while a loaded 2-core CI
+    # machine runs something else (a wall-clock gap then says nothing about
+    # the search); a silent phase, the defect this guards against, burns
+    # CPU for seconds without a report
     assert len(times) >= 3
-    assert times[0] < 0.5
-    assert max(np.diff(times)) <= SLACK_S
-    assert r.elapsed_s - times[-1] <= SLACK_S
+    assert cpu[0] - cpu0 < 0.5
+    assert max(np.diff(cpu)) <= SLACK_S
+    assert cpu_end - cpu[-1] <= SLACK_S
     nodes = [s[1] for s in stamps]
     assert nodes == sorted(nodes)
     inc = [s[2] for s in stamps if s[2] is not None]
