@@ -171,8 +171,10 @@ def alembic_config(settings):
     from alembic.config import Config
 
     ini = ROOT / "alembic.ini"
-    cfg = Config(str(ini)) if ini.exists() else Config()
-    cfg.set_main_option("script_location", str(ROOT / "migrations"))
+    cfg = Config(str(ini)) if ini.exists() else Config()   # none in an installed wheel
+    # the migrations are package data of app (app/migrations), so that an
+    # installed wheel upgrades its database as a checkout does
+    cfg.set_main_option("script_location", str(Path(__file__).resolve().parent / "migrations"))
     cfg.attributes["url"] = settings.db_url
     return cfg
 
