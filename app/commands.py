@@ -6,6 +6,9 @@
     fetchwise admin create-user NAME --role R [--password-stdin]
     fetchwise admin create-token NAME --role R   prints only the token
     fetchwise admin bootstrap                    first admin, tokens, the case study (scripts/run)
+    fetchwise admin backup PATH [--force]        SQLite online backup (PostgreSQL: prints pg_dump)
+    fetchwise admin restore PATH [--yes]         a backup back into place (checked first)
+    fetchwise admin prune-jobs --older-than DAYS [--dry-run]   old superseded job rows
 
 Settings come from FETCHWISE_* (app/config.py).  Usage errors exit 2 with a
 message, as the planner's commands do.
@@ -57,7 +60,7 @@ def make_parser() -> argparse.ArgumentParser:
     dsub = d.add_subparsers(dest="db_command", metavar="SUBCOMMAND", required=True)
     dsub.add_parser("upgrade", help="run the migrations (alembic upgrade head)")
 
-    a = sub.add_parser("admin", help="users and tokens")
+    a = sub.add_parser("admin", help="users, tokens, backup, retention")
     asub = a.add_subparsers(dest="admin_command", metavar="SUBCOMMAND", required=True)
     cu = asub.add_parser("create-user", help="a person who logs in")
     cu.add_argument("name")
@@ -70,7 +73,29 @@ def make_parser() -> argparse.ArgumentParser:
     asub.add_parser("bootstrap", help="on first use: the first admin, an operator's and an "
                                       "MES token, the three case-study sessions; prints how "
                                       "to log in (what scripts/run does)")
+    bk = asub.add_parser("backup", help="a consistent copy of the database while the app "
+                                        "runs (SQLite; PostgreSQL: prints the pg_dump command)")
+    bk.add_argument("path")
+    bk.add_argument("--force", action="store_true", help="replace PATH if it exists")
+    rs = asub.add_parser("restore", help="put a backup in place of the database (stop the app "
+                                         "and the workers first)")
+    rs.add_argument("path")
+    rs.add_argument("--yes", action="store_true", help="do not ask for confirmation")
+    pj = asub.add_parser("prune-jobs", help="delete finished job rows older than DAYS that a "
+                                            "newer job of the same revision superseded")
+    pj.add_argument("--older-than", type=_nonnegative_float, required=True, metavar="DAYS")
+    pj.add_argument("--dry-run", action="store_true", help="only count them")
     return p
+
+
+def _nonnegative_float(text: str) -> float:
+    try:
+        x = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
+    if not x >= 0 or x == float("inf"):
+        raise argparse.ArgumentTypeError(f"{text!r} is not a number of days >= 0")
+    return x
 
 
 def main(args: Sequence[str]) -> int:
@@ -93,6 +118,12 @@ def main(args: Sequence[str]) -> int:
 
         sys.stdout.write("\n".join(bootstrap(settings)) + "\n")
         return EXIT_OK
+    if ns.admin_command == "backup":
+        return cmd_backup(settings, ns.path, force=ns.force)
+    if ns.admin_command == "restore":
+        return cmd_restore(settings, ns.path, yes=ns.yes)
+    if ns.admin_command == "prune-jobs":
+        return cmd_prune_jobs(settings, days=ns.older_than, dry_run=ns.dry_run)
     if ns.admin_command == "create-user":
         return cmd_create_user(settings, ns.name, ns.role, password_stdin=ns.password_stdin)
     return cmd_create_token(settings, ns.name, ns.role)
@@ -108,8 +139,12 @@ def _err(msg: str) -> None:
 def cmd_serve(settings, *, host: Optional[str], port: Optional[int]) -> int:
     import uvicorn
 
+    from .ops import logging_config
+
+    # every line (uvicorn's access log too) as FETCHWISE_LOG_FORMAT says (app/ops.py)
     uvicorn.run("app.main:create_app", factory=True, host=host or settings.host,
-                port=port or settings.port, proxy_headers=False, log_level="info")
+                port=port or settings.port, proxy_headers=False, log_level="info",
+                log_config=logging_config(settings.log_format))
     return EXIT_OK
 
 
@@ -131,8 +166,9 @@ def cmd_worker(settings, *, processes: int, reaper: bool, argv: list[str]) -> in
         from .config import Settings
 
         settings = Settings()
-    logging.basicConfig(level=logging.INFO,
-                        format="%(asctime)s %(process)d %(name)s %(levelname)s %(message)s")
+    from .ops import setup_logging
+
+    setup_logging(settings.log_format)   # JSON lines or text (app/ops.py)
     if settings.huey_immediate:
         _err("FETCHWISE_HUEY_IMMEDIATE is set: there is no queue to consume")
         return EXIT_USAGE
@@ -235,4 +271,79 @@ def cmd_create_token(settings, name: str, role: str) -> int:
     if secret is None:
         return EXIT_USAGE
     sys.stdout.write(secret + "\n")
+    return EXIT_OK
+
+
+# ---------------------------------------------------------------------------
+# Backup, restore, retention (docs/api.md, Operations)
+
+
+def cmd_backup(settings, path: str, *, force: bool) -> int:
+    from .backup import BackupError, backup_sqlite, pg_commands, sqlite_path
+
+    try:
+        db_path = sqlite_path(settings.db_url)
+        if db_path is None:
+            dump, _ = pg_commands(settings.db_url, path)
+            _err("the database is not SQLite: back it up with PostgreSQL's own client "
+                 "(its major version matching the server's; the password from PGPASSWORD "
+                 f"or ~/.pgpass):\n    {dump}")
+            return EXIT_USAGE
+        info = backup_sqlite(db_path, Path(path), overwrite=force)
+    except (BackupError, OSError) as e:
+        _err(str(e))
+        return EXIT_USAGE if isinstance(e, BackupError) else EXIT_ERROR
+    sys.stderr.write(f"backed up {db_path} to {path} ({info.describe()})\n")
+    return EXIT_OK
+
+
+def cmd_restore(settings, path: str, *, yes: bool) -> int:
+    from .backup import BackupError, check_restorable, head_revision, pg_commands, restore_sqlite
+    from .backup import sqlite_path
+
+    cfg = alembic_config(settings)
+    try:
+        db_path = sqlite_path(settings.db_url)
+        if db_path is None:
+            _, restore = pg_commands(settings.db_url, path)
+            _err("the database is not SQLite: stop the app and the workers, then restore "
+                 f"with PostgreSQL's own client:\n    {restore}\nand run `fetchwise db "
+                 "upgrade` if the dump is of an older revision")
+            return EXIT_USAGE
+        info = check_restorable(Path(path), cfg)
+        sys.stderr.write(f"{path}: {info.describe()}\n")
+        if not yes:
+            if not sys.stdin.isatty():
+                _err("restore replaces the database: pass --yes (with the app and the "
+                     "workers stopped)")
+                return EXIT_USAGE
+            answer = input(f"replace {db_path} with it? Stop the app and the workers first. "
+                           "Type yes: ")
+            if answer.strip().lower() != "yes":
+                _err("not restored")
+                return EXIT_USAGE
+        info = restore_sqlite(Path(path), db_path, cfg)
+    except (BackupError, OSError, EOFError) as e:
+        _err(str(e) or "no confirmation")
+        return EXIT_USAGE if not isinstance(e, OSError) else EXIT_ERROR
+    sys.stderr.write(f"restored {path} to {db_path} ({info.describe()})\n")
+    head = head_revision(cfg)
+    if info.revision != head:
+        sys.stderr.write(f"the backup is at revision {info.revision}, this version's is "
+                         f"{head}: run `fetchwise db upgrade` before starting the app\n")
+    return EXIT_OK
+
+
+def cmd_prune_jobs(settings, *, days: float, dry_run: bool) -> int:
+    from datetime import timedelta
+
+    from .jobs import service as jobs
+
+    n = _in_session(settings, lambda db: jobs.prune(db=db, older_than=timedelta(days=days),
+                                                    dry_run=dry_run))
+    if n is None:
+        return EXIT_ERROR
+    what = "would remove" if dry_run else "removed"
+    sys.stdout.write(f"{what} {n} job rows (finished more than {days:g} days ago, superseded "
+                     "by a newer job of their revision)\n")
     return EXIT_OK

@@ -8,7 +8,7 @@ import os
 import secrets
 from functools import cached_property
 from pathlib import Path
-from typing import Optional
+from typing import Literal, Optional
 
 from pydantic import Field
 from pydantic_settings import BaseSettings, SettingsConfigDict
@@ -37,7 +37,20 @@ class Settings(BaseSettings):
     https_only: bool = Field(False, description="send the pages' cookies only over HTTPS "
                              "(set it behind a TLS proxy)")
     queue_name: str = "fetchwise"
+    webhook_retry_delays: list[float] = Field(
+        [5, 30, 120, 600, 3600], min_length=1,
+        description="seconds before each retry of a webhook delivery that failed; "
+                    "len + 1 attempts in all (JSON list, e.g. [5, 30])")
+    webhook_timeout_s: float = Field(5.0, gt=0, description="seconds a webhook "
+                                     "receiver has to answer one delivery")
     huey_immediate: bool = Field(False, description="run jobs in the web process (tests only)")
+    # operations (app/ops.py, docs/api.md "Operations")
+    log_format: Literal["json", "text"] = Field("json", description="the service's log lines: "
+                                                "one JSON object each, or text for people")
+    metrics_token: Optional[str] = Field(None, description="the bearer token a Prometheus "
+                                         "scraper sends to GET /metrics")
+    metrics_job_window_s: float = Field(3600.0, gt=0, description="fetchwise_job_run_seconds "
+                                        "covers the jobs finished in this many seconds")
 
     def ensure_data_dir(self) -> Path:
         self.data_dir.mkdir(parents=True, exist_ok=True)

@@ -129,6 +129,11 @@ def create_app(settings: Optional[Settings] = None) -> FastAPI:
     app.add_middleware(SessionMiddleware, secret_key=settings.key, session_cookie=SESSION_COOKIE,
                        max_age=SESSION_MAX_AGE_S, same_site="lax", https_only=settings.https_only)
     app.add_middleware(BodyLimit, max_bytes=settings.max_body_bytes)
+    # request ids, request latency and GET /metrics (app/ops.py); added last, so
+    # outermost: a 413 of the body limit gets its X-Request-ID too
+    from .ops import install_metrics
+
+    install_metrics(app, settings)
     app.mount("/static", StaticFiles(directory=str(STATIC_DIR)), name="static")
 
     from .auth.api import router as auth_router
@@ -136,19 +141,21 @@ def create_app(settings: Optional[Settings] = None) -> FastAPI:
     from .jobs.api import router as jobs_router
     from .presets_api import router as presets_router
     from .sessions.api import router as sessions_router
+    from .webhooks.api import router as webhooks_router
     from .workcells.api import router as workcells_router
 
     api = APIRouter(prefix=API)
     for r in (presets_router, workcells_router, sessions_router, jobs_router,
-              history_router, auth_router):
+              history_router, auth_router, webhooks_router):
         api.include_router(r)
     app.include_router(api)
 
     from .auth.pages import router as auth_pages
     from .history.pages import router as history_pages
     from .sessions.pages import router as session_pages
+    from .webhooks.pages import router as webhook_pages
 
-    for r in (auth_pages, session_pages, history_pages):
+    for r in (auth_pages, session_pages, history_pages, webhook_pages):
         app.include_router(r)
 
     # the OpenAPI document and its docs page need credentials like every

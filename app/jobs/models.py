@@ -36,3 +36,6 @@ class Job(Base):
     finished_at: Mapped[Optional[datetime]] = mapped_column(UTCDateTime)
     heartbeat_at: Mapped[Optional[datetime]] = mapped_column(UTCDateTime)
     enqueued_at: Mapped[Optional[datetime]] = mapped_column(UTCDateTime)
+    # the X-Request-ID of the request that created the job (app/ops.py): the
+    # worker's log lines of the job carry it too
+    request_id: Mapped[Optional[str]] = mapped_column(String(64))

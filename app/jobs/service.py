@@ -33,6 +33,7 @@ from sqlalchemy.orm import Session
 from ..config import Settings
 from ..db import rfc3339, utcnow
 from ..errors import AppError
+from ..ops import current_request_id
 from ..sessions.models import PlanningSession, ReviewDoc, Revision
 from .models import Job
 
@@ -61,13 +62,14 @@ def worker_name() -> str:
 
 
 def create_job(*, db: Session, session_id: int, revision: Revision) -> Job:
-    """A queued job for ``revision`` (flushed, so it has an id).  Hand it to
+    """A queued job for ``revision`` (flushed, so it has an id; it keeps the
+    id of the request that runs this, app/ops.py).  Hand it to
     the queue with :func:`enqueue` after the transaction commits, or call
     :func:`enqueue_after_commit`."""
     now = utcnow()
     job = Job(session_id=session_id, revision_id=revision.id, revision=revision.number,
               status="queued", attempts=0, cancel_requested=False, created_at=now,
-              enqueued_at=now)
+              enqueued_at=now, request_id=current_request_id())
     db.add(job)
     db.flush()
     return job
@@ -236,14 +238,22 @@ def cancel_requested(*, db: Session, job_id: int) -> bool:
 
 
 def finish(*, db: Session, job_id: int, attempt: int, status: str,
-           error: Optional[str] = None, progress: Optional[dict] = None) -> bool:
-    """running (this attempt) -> succeeded | failed | cancelled."""
+           error: Optional[str] = None, progress: Optional[dict] = None,
+           settings: Optional[Settings] = None) -> bool:
+    """running (this attempt) -> succeeded | failed | cancelled.  A failed
+    job emits the webhooks' ``job.failed`` in the same transaction (handed
+    to the queue after its commit with ``settings``; else the sweep does)."""
     assert status in TERMINAL
     values: dict[str, Any] = {"status": status, "error": error, "finished_at": utcnow()}
     if progress is not None:
         values["progress"] = progress
-    return bool(db.execute(update(Job).where(*_mine(job_id, attempt)).values(**values)
-                           ).rowcount)
+    won = bool(db.execute(update(Job).where(*_mine(job_id, attempt)).values(**values)
+                          ).rowcount)
+    if won and status == "failed":
+        from ..webhooks.service import emit_job_failed
+
+        emit_job_failed(db=db, job_id=job_id, settings=settings)
+    return won
 
 
 def requeue(*, db: Session, job_id: int, attempt: int) -> bool:
@@ -258,7 +268,8 @@ def requeue(*, db: Session, job_id: int, attempt: int) -> bool:
 # The reaper
 
 
-def reap_stale(*, db: Session, stale_s: float, now: Optional[datetime] = None) -> list[int]:
+def reap_stale(*, db: Session, stale_s: float, now: Optional[datetime] = None,
+               settings: Optional[Settings] = None) -> list[int]:
     """Running jobs whose heartbeat is older than ``stale_s`` (their worker
     died): back to queued, or failed after :data:`MAX_ATTEMPTS`.  One
     conditional UPDATE ... RETURNING each, so of two reapers racing exactly
@@ -270,9 +281,12 @@ def reap_stale(*, db: Session, stale_s: float, now: Optional[datetime] = None) -
     failed = db.execute(update(Job).where(*stale, Job.attempts >= MAX_ATTEMPTS)
                         .values(status="failed", finished_at=now,
                                 error=f"the worker stopped answering {MAX_ATTEMPTS} times")
-                        .returning(Job.session_id, Job.revision)).all()
-    for session_id, revision in failed:
+                        .returning(Job.id, Job.session_id, Job.revision)).all()
+    for job_id, session_id, revision in failed:
         set_session_status(db, session_id=session_id, revision=revision, status="failed")
+        from ..webhooks.service import emit_job_failed
+
+        emit_job_failed(db=db, job_id=job_id, settings=settings)
     rows = db.execute(update(Job).where(*stale).values(status="queued", worker=None,
                                                        enqueued_at=now)
                       .returning(Job.id)).scalars().all()
@@ -310,3 +324,27 @@ def reap_lost(*, db: Session, stale_s: float, pending: Optional[set[int]] = None
                       .values(enqueued_at=now)).rowcount:
             won.append(job_id)
     return sorted(won)
+
+
+# ---------------------------------------------------------------------------
+# Retention (fetchwise admin prune-jobs)
+
+
+def prune(*, db: Session, older_than: timedelta, dry_run: bool = False,
+          now: Optional[datetime] = None) -> int:
+    """Delete the finished jobs (succeeded, failed, cancelled) that finished
+    more than ``older_than`` ago and are not their revision's latest job
+    (the one the API shows as the revision's "job": an older attempt that a
+    new job of the same revision superseded).  Never a queued or running job,
+    never a revision, review, plan, approval or audit row.  Returns how many
+    rows go (dry_run: would go; nothing is deleted).  The caller commits."""
+    from sqlalchemy import delete
+
+    cutoff = (now or utcnow()) - older_than
+    latest = select(func.max(Job.id)).group_by(Job.revision_id)
+    doomed = (Job.status.in_(TERMINAL),
+              func.coalesce(Job.finished_at, Job.created_at) < cutoff,
+              Job.id.not_in(latest))
+    if dry_run:
+        return db.scalar(select(func.count()).select_from(Job).where(*doomed)) or 0
+    return db.execute(delete(Job).where(*doomed)).rowcount

@@ -15,6 +15,7 @@
 
 from __future__ import annotations
 
+import contextvars
 import logging
 import os
 import threading
@@ -36,6 +37,7 @@ from ..config import Settings
 from ..db import make_engine, make_sessionmaker, session_scope, utcnow
 from ..jobs import service as jobs
 from ..jobs.models import Job
+from ..ops import job_context
 from ..sessions.models import PlanningSession, PlanRow, ReviewDoc, Revision, SensitivityRowDB
 
 log = logging.getLogger("fetchwise.worker")
@@ -80,7 +82,9 @@ class _Run:
         self._last_write = 0.0
         self._last_poll = 0.0
         self._cancel = False
-        self._beat = threading.Thread(target=self._heartbeat, name=f"heartbeat-{job_id}",
+        # the thread logs with the job's context (request id, job id: app/ops.py)
+        self._beat = threading.Thread(target=contextvars.copy_context().run,
+                                      args=(self._heartbeat,), name=f"heartbeat-{job_id}",
                                       daemon=True)
 
     # the heartbeat thread: proves the worker is alive even while the main
@@ -157,7 +161,16 @@ def interrupt_active_run() -> bool:
 
 def run_plan_job(job_id: int, *, settings: Settings) -> str:
     """Run job ``job_id``; returns what happened (for logs and tests):
-    "not-claimed", "succeeded", "reused", "cancelled", "failed", "lost"."""
+    "not-claimed", "succeeded", "reused", "cancelled", "failed", "lost".
+    Every log line of the run carries the job's id and the id of the
+    request that made it (app/ops.py)."""
+    with session_scope(session_factory(settings)) as db:
+        request_id = db.scalar(select(Job.request_id).where(Job.id == job_id))
+    with job_context(job_id, request_id):
+        return _run_plan_job(job_id, settings=settings)
+
+
+def _run_plan_job(job_id: int, *, settings: Settings) -> str:
     factory = session_factory(settings)
     with session_scope(factory) as db:
         attempt = jobs.claim(db=db, job_id=job_id)
@@ -173,7 +186,7 @@ def run_plan_job(job_id: int, *, settings: Settings) -> str:
         log.warning("job %s: interrupted, back in the queue", job_id)
         raise
     except Exception as exc:
-        _fail(factory, job_id, attempt, client_error(job_id, exc))
+        _fail(factory, job_id, attempt, client_error(job_id, exc), settings)
         return "failed"
 
 
@@ -289,11 +302,12 @@ def _session_status(db: Session, *, sess_id: int, number: int, status: str) -> N
     jobs.set_session_status(db, session_id=sess_id, revision=number, status=status)
 
 
-def _fail(factory: sessionmaker[Session], job_id: int, attempt: int, error: str) -> None:
+def _fail(factory: sessionmaker[Session], job_id: int, attempt: int, error: str,
+          settings: Optional[Settings] = None) -> None:
     try:
         with session_scope(factory) as db:
             if jobs.finish(db=db, job_id=job_id, attempt=attempt, status="failed",
-                           error=error[:4000]):
+                           error=error[:4000], settings=settings):
                 job = db.get(Job, job_id)
                 _session_status(db, sess_id=job.session_id, number=job.revision,
                                 status="failed")

@@ -44,10 +44,20 @@ ROLES = {
     ("GET", f"{V}/tokens"): {A},
     ("POST", f"{V}/tokens"): {A},
     ("DELETE", f"{V}/tokens/{{token_id}}"): {A},
+    ("POST", f"{V}/webhooks"): {M, A},
+    ("GET", f"{V}/webhooks"): {M, A},
+    ("GET", f"{V}/webhooks/{{webhook_id}}"): {M, A},
+    ("DELETE", f"{V}/webhooks/{{webhook_id}}"): {M, A},
+    ("GET", f"{V}/webhooks/{{webhook_id}}/deliveries"): {M, A},
     ("GET", f"{V}/openapi.json"): ALL,
     ("GET", f"{V}/docs"): ALL,
 }
 PUBLIC = {"/healthz", "/readyz"}
+# outside /api and not a page: the Prometheus scrape (docs/api.md, Operations).
+# Its scrape token (FETCHWISE_METRICS_TOKEN) and a direct loopback client
+# are tested in test_ops.py; among the roles only an admin reads it
+OPS = {("GET", "/metrics"): {A}}
+ROLES.update(OPS)
 
 
 def app_routes(app):
@@ -76,7 +86,8 @@ def concrete(path: str) -> str:
 def api_routes(app):
     """The API's routes and the health checks (the pages have their own
     table in test_pages_roles.py)."""
-    return {r for r in app_routes(app) if r[1].startswith("/api/") or r[1] in PUBLIC}
+    return {r for r in app_routes(app) if r[1].startswith("/api/") or r[1] in PUBLIC
+            or r in OPS}
 
 
 def test_every_route_is_listed(api):

@@ -7,7 +7,7 @@ from __future__ import annotations
 import re
 
 from .pages_fixtures import site  # noqa: F401
-from .test_api_auth import PUBLIC, app_routes
+from .test_api_auth import OPS, PUBLIC, app_routes
 
 R, M, A = "operator", "mes", "admin"
 ALL = {R, M, A}
@@ -38,11 +38,14 @@ PAGE_ROLES = {
     ("GET", "/admin/tokens"): {A},
     ("POST", "/admin/tokens"): {A},
     ("POST", "/admin/tokens/{token_id}/revoke"): {A},
+    ("GET", "/admin/webhooks"): {A},
+    ("POST", "/admin/webhooks/deliveries/{delivery_id}/retry"): {A},
 }
 
 
 def page_routes(app):
-    return {r for r in app_routes(app) if not r[1].startswith("/api/") and r[1] not in PUBLIC}
+    return {r for r in app_routes(app) if not r[1].startswith("/api/") and r[1] not in PUBLIC
+            and r not in OPS}
 
 
 def concrete(path: str) -> str:
