@@ -13,3 +13,4 @@ from .sessions.models import (  # noqa: F401
     SensitivityRowDB,
 )
 from .workcells.models import Workcell  # noqa: F401
+from .webhooks.models import Webhook, WebhookDelivery  # noqa: F401

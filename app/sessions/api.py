@@ -116,9 +116,9 @@ def get_task_plan(who: Reader, session: SessionRowDep, number: IdPath, k: IdPath
              responses={409: {"description": "not current, not planned, infeasible, or "
                                              "approved already"}})
 def approve(who: Operator, session: SessionRowDep, body: ApproveBody, db: SessionDep,
-            response: Response):
+            response: Response, settings: SettingsDep):
     a = service.approve(db=db, principal=who, session=session, revision=body.revision,
-                        choice=body.choice)
+                        choice=body.choice, settings=settings)
     response.headers["Location"] = f"/api/v1/sessions/{session.id}/approval"
     return service.approval_dict(a)
 

@@ -568,7 +568,7 @@ def approve(request: Request, who: PageOperator, db: SessionDep, session: Sessio
         raise Invalid("the approval needs a revision and a plan number") from None
     try:
         service.approve(db=db, principal=who, session=session, revision=revision,
-                        choice=choice)
+                        choice=choice, settings=request.app.state.settings)
     except (Conflict, Invalid) as e:
         db.rollback()
         db.refresh(session)

@@ -365,9 +365,11 @@ def approval_dict(a: Approval) -> dict[str, Any]:
 
 
 def approve(*, db: Session, principal: Principal, session: PlanningSession, revision: int,
-            choice: int) -> Approval:
+            choice: int, settings: Optional[Settings] = None) -> Approval:
     """Approve plan ``choice`` of the current revision: the approval is the
-    dispatch document stored when it was planned (no planner call)."""
+    dispatch document stored when it was planned (no planner call).  The
+    webhooks' ``approval`` event is emitted in the same transaction (its
+    deliveries handed to the queue after the commit, with ``settings``)."""
     if session.status == "approved" or db.scalar(
             select(Approval.id).where(Approval.session_id == session.id)) is not None:
         raise Conflict(f"session {session.id} is approved already")
@@ -419,7 +421,13 @@ def approve(*, db: Session, principal: Principal, session: PlanningSession, revi
                        current_revision=session.current_revision) from None
     audit(db=db, actor=principal.actor, action="session.approve", session_id=session.id,
           detail={"revision": revision, "choice": choice})
-    approval.seq = _next_approval_seq(db)  # the last statement: seq order is commit order
+    approval.seq = _next_approval_seq(db)  # seq order is commit order
+    from ..webhooks.service import emit_approval
+
+    # the deliveries' rows are inserted after the seq's row lock, which is held
+    # to the commit anyway: the seq's order stays the commit order
+    emit_approval(db=db, document=approval_dict(approval), approval_id=approval.id,
+                  settings=settings)
     db.commit()
     db.refresh(session)
     return approval

@@ -53,6 +53,8 @@ def make_huey(settings: Settings) -> Huey:
 class Tasks:
     huey: Huey
     plan_job: Callable[..., Any]  # huey TaskWrapper: plan_job(job_id) enqueues
+    # deliver_webhook(delivery_id) enqueues; .schedule(args=(id,), delay=s) later
+    deliver_webhook: Any = None
 
 
 _TASKS: dict[tuple, Tasks] = {}
@@ -77,6 +79,12 @@ def _register(huey: Huey, settings: Settings) -> Tasks:
     def plan_job(job_id: int) -> None:
         run_plan_job(int(job_id), settings=settings)
 
+    @huey.task(name="deliver_webhook")
+    def deliver_webhook(delivery_id: int) -> None:
+        from .delivery import run_delivery
+
+        run_delivery(int(delivery_id), settings=settings)
+
     @huey.signal(SIGNAL_INTERRUPTED)
     def _interrupted(signal: str, task: Any, *args: Any, **kwargs: Any) -> None:
         # the worker was told to stop (SIGTERM) mid-job: run_plan_job has put
@@ -97,7 +105,7 @@ def _register(huey: Huey, settings: Settings) -> Tasks:
 
         close_pool()
 
-    return Tasks(huey=huey, plan_job=plan_job)
+    return Tasks(huey=huey, plan_job=plan_job, deliver_webhook=deliver_webhook)
 
 
 def pending_job_ids(tasks: Tasks) -> set[int]:

@@ -25,6 +25,7 @@ from sqlalchemy.orm import Session, sessionmaker
 from ..config import Settings
 from ..db import session_scope
 from ..jobs import service as jobs
+from ..webhooks import service as webhooks
 from .planning import session_factory
 from .queue import get_tasks, pending_job_ids
 
@@ -39,7 +40,7 @@ def reap_once(settings: Settings, factory: Optional[sessionmaker[Session]] = Non
     (see jobs.reap_lost); None enqueues every missing one now."""
     factory = factory or session_factory(settings)
     with session_scope(factory) as db:
-        requeued = jobs.reap_stale(db=db, stale_s=settings.stale_s)
+        requeued = jobs.reap_stale(db=db, stale_s=settings.stale_s, settings=settings)
     for job_id in requeued:  # after the commit
         jobs.enqueue(job_id, settings=settings)
     try:
@@ -54,6 +55,10 @@ def reap_once(settings: Settings, factory: Optional[sessionmaker[Session]] = Non
                               missing_before=missing_before)
     for job_id in lost:
         jobs.enqueue(job_id, settings=settings)
+    with session_scope(factory) as db:  # webhook deliveries whose task was lost
+        due = webhooks.sweep_due(db=db, grace_s=settings.stale_s)
+    for delivery_id in due:
+        webhooks.enqueue(delivery_id, settings=settings)
     if requeued or lost:
         log.warning("reaper: re-queued %s (stale heartbeat), enqueued again %s (not in the "
                     "queue)", requeued, lost)
