@@ -16,6 +16,7 @@ from typing import Any, Callable, Optional
 from fastapi import FastAPI, Request
 from fastapi.exceptions import RequestValidationError
 from fastapi.responses import JSONResponse, Response
+from sqlalchemy import exc as sa_exc
 from starlette.exceptions import HTTPException as StarletteHTTPException
 
 from planner.scenario import ScenarioError, format_loc
@@ -137,6 +138,22 @@ def is_page(request: Request) -> bool:
     return not (path.startswith("/api") or path in ("/healthz", "/readyz", "/metrics"))
 
 
+# seconds a client is asked to wait after a 503 of a database that does not answer
+DB_RETRY_AFTER_S = 2
+
+
+def database_unavailable(exc: BaseException) -> bool:
+    """The database did not answer (down, restarting, a connection dropped,
+    the pool exhausted, SQLite locked past its busy timeout) rather than
+    refusing the statement: a 503 the client may retry, not a 500."""
+    if isinstance(exc, sa_exc.TimeoutError):  # the pool gave no connection in time
+        return True
+    if isinstance(exc, sa_exc.DBAPIError):
+        return bool(exc.connection_invalidated) or isinstance(
+            exc, (sa_exc.OperationalError, sa_exc.InterfaceError))
+    return False
+
+
 def install_handlers(app: FastAPI,
                      html: Optional[Callable[[Request, AppError], Response]] = None) -> None:
     """Register the problem+json handlers on ``app``; with ``html``, errors
@@ -185,8 +202,36 @@ def install_handlers(app: FastAPI,
         return problem(exc.status_code, detail=detail,
                        headers=getattr(exc, "headers", None))
 
+    def _unavailable(request: Request, exc: Exception) -> Response:
+        # no transaction was committed by the failed statement: the client
+        # retries (the same Idempotency-Key gives the same session)
+        log.warning("database unavailable on %s %s: %s", request.method, request.url.path,
+                    str(exc).splitlines()[0] if str(exc) else type(exc).__name__)
+        detail = "the database does not answer at the moment; retry shortly"
+        headers = {"Retry-After": str(DB_RETRY_AFTER_S)}
+        if page(request):
+            try:
+                return html(request, AppError(detail, status=503, headers=headers))
+            except Exception:  # the error page itself needs the database
+                log.exception("the error page failed")
+                return Response(f"503 Service unavailable: {detail}\n", status_code=503,
+                                media_type="text/plain", headers=headers)
+        return problem(503, detail=detail, headers=headers)
+
+    @app.exception_handler(sa_exc.DBAPIError)
+    async def _dbapi(request: Request, exc: sa_exc.DBAPIError) -> Response:
+        if database_unavailable(exc):
+            return _unavailable(request, exc)
+        return await _internal(request, exc)
+
+    @app.exception_handler(sa_exc.TimeoutError)
+    async def _pool_timeout(request: Request, exc: sa_exc.TimeoutError) -> Response:
+        return _unavailable(request, exc)
+
     @app.exception_handler(Exception)
     async def _internal(request: Request, exc: Exception) -> Response:
+        if database_unavailable(exc):  # wrapped, e.g. raised from a dependency
+            return _unavailable(request, exc)
         log.exception("unhandled error on %s %s", request.method, request.url.path)
         if page(request):
             try:
