@@ -90,8 +90,11 @@ class Loop:
             base, step = 0, 0
             while not self.stop.is_set():
                 step += 1
+                # alternately relaxed and set back: each session plans one new
+                # scenario, its later revisions reuse a stored review
                 body = {"base": base, "inputs": [
-                    {"kind": "x1", "goal": "g1", "t_max": DOC["goals"][0]["t_max"] + 5 * step}]}
+                    {"kind": "x1", "goal": "g1",
+                     "t_max": DOC["goals"][0]["t_max"] + 60 * (step % 2)}]}
                 r = self._call("revision", lambda: w.post(f"/sessions/{sid}/revisions",
                                                           json=body))
                 if r is not None and r.status_code == 201:
