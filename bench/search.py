@@ -23,7 +23,9 @@ targets.  It is a report, not a test: it always exits 0.
 from __future__ import annotations
 
 import argparse
+import json
 import math
+import os
 import sys
 import time
 from dataclasses import dataclass, field
@@ -35,10 +37,62 @@ from tables import f_num, table  # bench/tables.py
 from planner.plan import Evaluation, Instance, evaluate
 from planner.presets import load_preset, random_scenario
 from planner.samples import build_world
-from planner.search import solve
+from planner.search import Callbacks, solve
+from planner.search.bnb import _to_actions, greedy_plan
+from planner.search.local import local_search
 
 PRESETS = ("case-loose", "case-tight", "case-mixed")
 COST_EPS = 1e-9  # tolerance when comparing costs
+WIDE = (10.0, 25.0)  # window minutes of the wide family
+BEST_KNOWN = os.path.join(os.path.dirname(os.path.abspath(__file__)), "best_known.json")
+WITHIN = 0.01  # "time to within 1 % of the best known plan"
+
+
+# ---------------------------------------------------------------------------
+# Best known plans (bench/best_known.json), keyed family/goals/seed/N
+
+
+def best_key(family: str, goals: int, seed: int, samples: int) -> str:
+    return f"{family}/{goals}/{seed}/{samples}"
+
+
+def load_best_known() -> dict:
+    try:
+        with open(BEST_KNOWN) as f:
+            return json.load(f)
+    except FileNotFoundError:
+        return {}
+
+
+def make_best_known(args) -> int:
+    """A long local-search run per random row (and the B&B's plan if it is
+    better), stored with how it was obtained."""
+    known = load_best_known()
+    todo = [("normal", n, s) for n in args.size_list for s in range(args.seeds)]
+    todo += [("wide", n, s) for n in args.wide_list for s in range(args.seeds)]
+    for fam, n, seed in todo:
+        kw = {"window_minutes": WIDE} if fam == "wide" else {}
+        sc = random_scenario(n, seed, samples=args.samples, **kw)
+        inst = Instance.build(sc, build_world(sc, samples=args.samples))
+        t0 = time.perf_counter()
+        r = local_search(inst, [greedy_plan(inst)], time_limit=args.make_best_known)
+        acts = _to_actions(inst, r.actions)
+        ev = evaluate(inst, acts)
+        assert ev.feasible and abs(ev.cost - r.cost) <= 1e-6 * max(1.0, ev.cost)
+        key = best_key(fam, n, seed, args.samples)
+        old = known.get(key)
+        how = (f"planner.search.local.local_search from the greedy plan, "
+               f"{args.make_best_known:g} s ({r.rounds} rounds, last improvement at "
+               f"{r.improvements[-1][0]:.1f} s), seed {seed}; machine shared")
+        if old is None or ev.cost < old["cost"] - 1e-9:
+            known[key] = {"cost": ev.cost, "actions": fmt_actions(acts), "how": how}
+        stored = "" if old is None else f" (stored before: {old['cost']:.4f})"
+        print(f"{key}: {ev.cost:.4f} in {time.perf_counter() - t0:.1f} s{stored}",
+              file=sys.stderr, flush=True)
+        with open(BEST_KNOWN, "w") as f:
+            json.dump(known, f, indent=1, sort_keys=True)
+            f.write("\n")
+    return 0
 
 
 # ---------------------------------------------------------------------------
@@ -271,6 +325,19 @@ class Row:
     ort: Optional[OrToolsResult] = None
     ort_eval: Optional[Evaluation] = None
     notes: list[str] = field(default_factory=list)
+    family: str = ""  # "normal" or "wide" for random rows
+    best_known: Optional[float] = None  # least cost known (bench/best_known.json, this run)
+    best_known_src: str = ""
+    trace: list[tuple[float, float]] = field(default_factory=list)  # (s, incumbent cost)
+    base: Optional[dict] = None  # the same row with solve(local_search=False)
+
+    @property
+    def t_within(self) -> Optional[float]:
+        return time_within(self.trace, self.best_known)
+
+    @property
+    def vs_best(self) -> Optional[float]:
+        return excess(self.bnb_cost, self.best_known)
 
     @property
     def bnb_cost(self) -> Optional[float]:
@@ -294,10 +361,58 @@ class Row:
         return None if self.ort_eval is None else self.ort_eval.feasible
 
 
+def time_within(trace: list[tuple[float, float]], best: Optional[float]) -> Optional[float]:
+    """When the incumbent first came within WITHIN of the best known cost."""
+    if best is None:
+        return None
+    for t, c in trace:
+        if c <= best * (1.0 + WITHIN) + COST_EPS:
+            return t
+    return None
+
+
+def excess(cost: Optional[float], best: Optional[float]) -> Optional[float]:
+    if cost is None or best is None:
+        return None
+    return (cost - best) / best if best > COST_EPS else 0.0
+
+
+def timed_solve(inst: Instance, limit: float, **kw):
+    """solve() with the time of every incumbent (wall clock from the call)."""
+    trace: list[tuple[float, float]] = []
+    t0 = time.perf_counter()
+
+    class Rec(Callbacks):
+        def on_incumbent(self, cost, progress):
+            trace.append((time.perf_counter() - t0, float(cost)))
+
+    r = solve(inst, time_limit=limit, callbacks=Rec(), **kw)
+    if r.best is not None and (not trace or r.best.cost < trace[-1][1] - COST_EPS):
+        trace.append((time.perf_counter() - t0, r.best.cost))
+    return r, trace
+
+
 def run_row(row: Row, scenario, args) -> Row:
     world = build_world(scenario, samples=args.samples)
     inst = Instance.build(scenario, world)  # built once: both solvers, same samples
-    r = solve(inst, time_limit=row.time_limit)
+    if args.baseline:
+        b, btrace = timed_solve(inst, row.time_limit, local_search=False)
+        row.base = {"status": b.status.value, "s": b.elapsed_s, "nodes": b.nodes, "gap": b.gap,
+                    "cost": b.best.cost if b.best else None, "trace": btrace}
+    r, row.trace = timed_solve(inst, row.time_limit)
+    known = load_best_known().get(best_key(row.family, row.goals, row.seed, args.samples)) \
+        if row.family else None
+    cands = [(c, src) for c, src in (
+        (known["cost"] if known else None, "stored"),
+        (r.best.cost if r.best else None, "this run"),
+        (row.base["cost"] if row.base else None, "this run (baseline)")) if c is not None]
+    if cands:
+        row.best_known, row.best_known_src = min(cands, key=lambda x: x[0])
+        if known and row.best_known < known["cost"] - 1e-9:
+            row.notes.append(f"beat the stored best known {known['cost']:.4f} "
+                             f"with {row.best_known:.4f} ({row.best_known_src})")
+    if row.base:
+        row.base["t_within"] = time_within(row.base["trace"], row.best_known)
     row.nodes, row.bnb_s, row.status = r.nodes, r.elapsed_s, r.status.value
     row.gap, row.first_inc_s, row.bnb_eval = r.gap, r.first_incumbent_s, r.best
     if r.best is not None and not r.best.feasible:
@@ -333,7 +448,7 @@ def fmt_actions(actions) -> str:
 
 def main_table(rows: list[Row]) -> str:
     headers = ["instance", "goals", "nodes", "B&B s", "status", "gap", "1st inc s",
-               "B&B cost", "share of exh.", "OR cost", "cost ratio", "OR s",
+               "B&B cost", "t 1% s", "vs best", "share of exh.", "OR cost", "cost ratio", "OR s",
                "time ratio", "OR feasible"]
     body = []
     for r in rows:
@@ -345,11 +460,33 @@ def main_table(rows: list[Row]) -> str:
         tratio = r.bnb_s / ort_s if ort_s else None
         body.append([
             r.name, str(r.goals), str(r.nodes), f_num(r.bnb_s, ".3f"), r.status,
-            f_num(r.gap, ".4f"), f_num(r.first_inc_s, ".5f"), f_num(r.bnb_cost, ".3f"), share,
+            f_num(r.gap, ".4f"), f_num(r.first_inc_s, ".5f"), f_num(r.bnb_cost, ".3f"),
+            f_num(r.t_within, ".2f"), pct(r.vs_best), share,
             f_num(r.ort_cost, ".3f"), f_num(r.cost_ratio, ".4f"), f_num(ort_s, ".2f"),
             f_num(tratio, ".3f"), feas,
         ])
-    return table(headers, body, right={1, 2, 3, 5, 6, 7, 8, 9, 10, 11, 12})
+    return table(headers, body, right={1, 2, 3, 5, 6, 7, 8, 9, 10, 11, 12, 13, 14})
+
+
+def pct(x: Optional[float]) -> str:
+    return "-" if x is None else f"{100.0 * x:+.2f}%"
+
+
+def ab_table(rows: list[Row]) -> str:
+    """Before (solve without the local search) and after, same process, same instance."""
+    headers = ["instance", "cap s", "before: status", "s", "gap", "t 1% s", "vs best",
+               "after: status", "s", "gap", "t 1% s", "vs best", "best known"]
+    body = []
+    for r in rows:
+        if r.base is None:
+            continue
+        b = r.base
+        body.append([r.name, f"{r.time_limit:g}", b["status"], f_num(b["s"], ".2f"),
+                     f_num(b["gap"], ".4f"), f_num(b["t_within"], ".2f"),
+                     pct(excess(b["cost"], r.best_known)), r.status, f_num(r.bnb_s, ".2f"),
+                     f_num(r.gap, ".4f"), f_num(r.t_within, ".2f"), pct(r.vs_best),
+                     f"{f_num(r.best_known, '.3f')} ({r.best_known_src})"])
+    return table(headers, body, right={1, 3, 4, 5, 6, 8, 9, 10, 11})
 
 
 def summary(rows: list[Row], sizes: list[int]) -> str:
@@ -394,6 +531,19 @@ def summary(rows: list[Row], sizes: list[int]) -> str:
         ok = all(x is not None and x <= 0.1 for x in fis) and all(r.gap is not None for r in rs)
         add(target, f"first incumbent at most {f_num(worst, '.5f')} s; {gaps}", ok)
 
+    for fam, kind in (("random", "random"), ("random wide-window", "wide")):
+        rs = by_size(20, kind)
+        target = f"{fam} 20 goals: within 1 % of the best known plan <= 5 s, gap reported"
+        if not rs:
+            add(target, "not run", None)
+            continue
+        ts = [r.t_within for r in rs]
+        worst = None if any(t is None for t in ts) else max(ts)
+        gaps = ", ".join(f"{r.name} gap {f_num(r.gap, '.4f')} vs best {pct(r.vs_best)}"
+                         for r in rs)
+        add(target, f"worst {f_num(worst, '.2f')} s; {gaps}",
+            worst is not None and worst <= 5.0)
+
     comparable = [r for r in rows if r.ort_feasible and r.bnb_cost is not None]
     target = "B&B never costlier than a feasible OR-Tools plan"
     if not comparable:
@@ -424,12 +574,12 @@ def parse_args(argv: Optional[list[str]] = None) -> argparse.Namespace:
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--quick", action="store_true",
                    help="smoke run: sizes 6,8 and one seed (presets included)")
-    p.add_argument("--sizes", default="6,8,10,12,15",
-                   help="goal counts of the random rows (default 6,8,10,12,15)")
+    p.add_argument("--sizes", default="6,8,10,12,15,20",
+                   help="goal counts of the random rows (default 6,8,10,12,15,20)")
     p.add_argument("--seeds", type=int, default=3, help="seeds per size: 0..SEEDS-1 (default 3)")
-    p.add_argument("--wide-sizes", default="10,12",
+    p.add_argument("--wide-sizes", default="10,12,20",
                    help="goal counts of the harder family with 10 to 25 minute windows "
-                        "(default 10,12; empty for none)")
+                        "(default 10,12,20; empty for none)")
     p.add_argument("--time-limit", type=float, default=60.0,
                    help="B&B time limit in s for rows of 15 or more goals (default 60)")
     p.add_argument("--base-time-limit", type=float, default=120.0,
@@ -442,6 +592,12 @@ def parse_args(argv: Optional[list[str]] = None) -> argparse.Namespace:
     p.add_argument("--plain-arcs", action="store_true",
                    help="OR-Tools arc cost without the goals' importance (an approximation)")
     p.add_argument("--no-presets", action="store_true", help="skip the case-study rows")
+    p.add_argument("--baseline", action="store_true",
+                   help="also run every row with solve(local_search=False) in the same "
+                        "process and print the before/after table")
+    p.add_argument("--make-best-known", type=float, default=None, metavar="S",
+                   help="instead of the benchmark: run the local search S s on every random "
+                        "row and store the best plans in bench/best_known.json")
     a = p.parse_args(argv)
     a.size_list = [int(s) for s in a.sizes.split(",") if s.strip()]
     a.wide_list = [int(s) for s in a.wide_sizes.split(",") if s.strip()]
@@ -454,6 +610,8 @@ def parse_args(argv: Optional[list[str]] = None) -> argparse.Namespace:
 
 def main(argv: Optional[list[str]] = None) -> int:
     args = parse_args(argv)
+    if args.make_best_known is not None:
+        return make_best_known(args)
     plan: list[tuple[Row, object]] = []
     if not args.no_presets:
         for name in PRESETS:
@@ -463,12 +621,12 @@ def main(argv: Optional[list[str]] = None) -> int:
         for seed in range(args.seeds):
             sc = random_scenario(n, seed, samples=args.samples)
             lim = args.time_limit if n >= 15 else args.base_time_limit
-            plan.append((Row(f"random-{n}-{seed}", "random", n, seed, lim), sc))
+            plan.append((Row(f"random-{n}-{seed}", "random", n, seed, lim, family="normal"), sc))
     for n in args.wide_list:
         for seed in range(args.seeds):
-            sc = random_scenario(n, seed, samples=args.samples, window_minutes=(10.0, 25.0))
+            sc = random_scenario(n, seed, samples=args.samples, window_minutes=WIDE)
             lim = args.time_limit if n >= 12 else args.base_time_limit
-            plan.append((Row(f"wide-{n}-{seed}", "wide", n, seed, lim), sc))
+            plan.append((Row(f"wide-{n}-{seed}", "wide", n, seed, lim, family="wide"), sc))
 
     t_all = time.perf_counter()
     rows: list[Row] = []
@@ -490,6 +648,14 @@ def main(argv: Optional[list[str]] = None) -> int:
     print("Targets")
     print()
     print(summary(rows, args.size_list))
+    if args.baseline:
+        print()
+        print("Before (solve(local_search=False)) and after (solve() with the local search), "
+              "same process, same instances; 't 1% s': first incumbent within 1 % of the best "
+              "known plan (bench/best_known.json or this run's, whichever is cheaper); "
+              "'vs best': the answer at the cap over the best known")
+        print()
+        print(ab_table(rows))
     notes = [(r.name, n) for r in rows for n in r.notes]
     if notes:
         print()

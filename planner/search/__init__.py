@@ -2,13 +2,14 @@
 
 from __future__ import annotations
 
+from dataclasses import replace
 from typing import Optional, Sequence
 
 import numpy as np
 
 from ..plan import EPS, Action, Instance, evaluate
 from ..scenario import MAX_DEADLINE_S, Scenario
-from .bnb import BranchAndBound, greedy_plan
+from .bnb import MAX_OPEN_BYTES, BranchAndBound, greedy_plan
 from .stop import (
     AnyOf,
     Callbacks,
@@ -35,7 +36,9 @@ __all__ = [
 def solve(problem: Instance | Scenario, *, time_limit: Optional[float] = None,
           node_limit: Optional[int] = None, stop: Optional[StoppingCriterion] = None,
           callbacks: Optional[Callbacks] = None, collect_band: bool = False,
-          explain: bool = True, incumbents: Sequence[Sequence[Action]] = ()) -> SolveResult:
+          explain: bool = True, incumbents: Sequence[Sequence[Action]] = (),
+          local_search: Optional[bool] = None,
+          max_open_bytes: int = MAX_OPEN_BYTES) -> SolveResult:
     """The exact optimum of the sampled problem (or the best plan found when a
     limit stops the search, with its proven lower bound and gap).
 
@@ -47,7 +50,17 @@ def solve(problem: Instance | Scenario, *, time_limit: Optional[float] = None,
     never worse than the best of them, whatever stops the search.
     An infeasible result is explained within what is left of the time limit
     (and stops on the same cancellation), reporting progress as phase
-    ``explain``."""
+    ``explain``.
+
+    ``local_search`` (None: when the instance has at least
+    ``LOCAL_MIN_GOALS`` goals): the branch and bound runs alone for a probe
+    of ``LOCAL_PROBE_S`` (at most a tenth of the time limit); when that does
+    not finish it, the iterated local search of ``planner.search.local``
+    runs for :func:`local_budget` seconds from the probe's plan (each
+    improvement goes to the callbacks, phase ``search``, with ``nodes`` 0),
+    and the branch and bound starts again for what is left of the limits
+    with every plan found offered as an incumbent: the answer is never worse
+    than the local search's, and only the branch and bound proves."""
     inst = problem if isinstance(problem, Instance) else Instance.build(problem)
     clock = Clock()
     crit = [c for c in (stop,
@@ -55,19 +68,153 @@ def solve(problem: Instance | Scenario, *, time_limit: Optional[float] = None,
                         MaxNodes(node_limit) if node_limit is not None else None) if c is not None]
     criterion = None if not crit else (crit[0] if len(crit) == 1 else AnyOf(*crit))
     div = inst.scenario.diversity
-    bnb = BranchAndBound(inst)
+    bnb = BranchAndBound(inst, max_open_bytes=max_open_bytes)  # memory guard (stopped_by "memory")
     index = {gid: k for k, gid in enumerate(inst.goal_ids)}
     seeds = [[(0 if kind == "pick" else 1, index[g]) for kind, g in acts]
              for acts in incumbents if all(g in index for _, g in acts)]
-    result = bnb.solve(stop=criterion, callbacks=callbacks, band=div.band,
-                       band_limit=div.band_limit, collect_band=collect_band,
-                       incumbent_actions=greedy_plan(inst), incumbents=seeds)
+    greedy = greedy_plan(inst)
+    if local_search is None:
+        local_search = inst.n_goals >= LOCAL_MIN_GOALS
+    if not local_search:
+        result = bnb.solve(stop=criterion, callbacks=callbacks, band=div.band,
+                           band_limit=div.band_limit, collect_band=collect_band,
+                           incumbent_actions=greedy, incumbents=seeds)
+    else:
+        result = _solve_with_local_search(inst, bnb, greedy, seeds, time_limit, node_limit,
+                                          stop, callbacks, collect_band, clock)
     if result.status == Status.INFEASIBLE and explain:
         budget = None if time_limit is None else max(0.05, time_limit - clock.elapsed())
         result.infeasibility = explain_infeasibility(
             inst, time_limit=budget, stop=stop,
             callbacks=PhaseCallbacks(callbacks, "explain", clock=clock) if callbacks else None)
     return result
+
+
+LOCAL_MIN_GOALS = 9  # local search by default from this many goals (smaller: the B&B alone)
+LOCAL_SHARE = 0.1  # share of the time limit given to the local search
+LOCAL_MAX_S = 3.0  # at most this long
+LOCAL_NO_LIMIT_S = 1.0  # without a time limit
+
+
+def local_budget(inst: Instance, time_limit: Optional[float]) -> float:
+    """Seconds of local search between the probe and the branch and bound."""
+    if time_limit is None:
+        return LOCAL_NO_LIMIT_S
+    return min(LOCAL_SHARE * time_limit, LOCAL_MAX_S)
+
+
+def local_stagnation(inst: Instance) -> int:
+    """Rounds without improvement after which the local search stops early."""
+    return max(30, 5 * inst.n_goals)
+
+
+LOCAL_PROBE_S = 1.0  # the branch and bound alone first, for at most this long
+
+
+class _Probe:
+    """A time limit that remembers whether it stopped the search."""
+
+    def __init__(self, seconds: float):
+        self.seconds = seconds
+        self.fired = False
+
+    def __call__(self, progress: Progress) -> bool:
+        if progress.elapsed_s >= self.seconds:
+            self.fired = True
+        return self.fired
+
+
+class _Shifted(Callbacks):
+    """Forwards a later phase's reports with the elapsed time of the whole
+    solve, and only incumbents that improve on those already reported."""
+
+    def __init__(self, inner: Callbacks, clock: Clock):
+        self.inner, self.clock, self.best = inner, clock, np.inf
+        self.nodes = 0  # nodes of the earlier branch and bound runs (reports stay monotone)
+
+    def shift(self, progress: Progress) -> Progress:
+        return replace(progress, elapsed_s=self.clock.elapsed(),
+                       nodes=progress.nodes + self.nodes)
+
+    def on_progress(self, progress: Progress) -> None:
+        self.inner.on_progress(self.shift(progress))
+
+    def on_incumbent(self, cost: float, progress: Progress) -> None:
+        if cost < self.best - 1e-12:
+            self.best = cost
+            self.inner.on_incumbent(cost, self.shift(progress))
+
+
+def _solve_with_local_search(inst: Instance, bnb: BranchAndBound, greedy, seeds, time_limit,
+                             node_limit, stop, callbacks, collect_band, clock) -> SolveResult:
+    """The branch and bound alone for a short probe (most instances of up to
+    a dozen goals are proven in it); if it is not done, the local search for
+    ``local_budget`` seconds from the probe's plan, then the branch and bound
+    again for what is left of the limits, with every plan found offered as
+    an incumbent."""
+    div = inst.scenario.diversity
+    cb = _Shifted(callbacks, clock) if callbacks is not None else None
+
+    def criteria(extra=None, nodes_done: int = 0):
+        left = None if time_limit is None else max(1e-3, time_limit - clock.elapsed())
+        # flat, so that the branch and bound sees a Cancelled among them
+        crit = list(stop.criteria) if isinstance(stop, AnyOf) else [stop]
+        crit = [c for c in crit + [MaxRuntime(left) if left is not None else None,
+                                   MaxNodes(max(1, node_limit - nodes_done))
+                                   if node_limit is not None else None, extra]
+                if c is not None]
+        return crit[0] if len(crit) == 1 else AnyOf(*crit)
+
+    probe = _Probe(LOCAL_PROBE_S if time_limit is None
+                   else min(LOCAL_PROBE_S, LOCAL_SHARE * time_limit))
+    first = bnb.solve(stop=criteria(probe), callbacks=cb, band=div.band,
+                      band_limit=div.band_limit, collect_band=collect_band,
+                      incumbent_actions=greedy, incumbents=seeds)
+    if first.stopped_by != "limit" or not probe.fired:
+        return first  # proven, cancelled, out of memory or at the caller's own limit
+    if first.best is not None:
+        index = {gid: k for k, gid in enumerate(inst.goal_ids)}
+        seeds = seeds + [[(0 if k == "pick" else 1, index[g]) for k, g in first.best.actions]]
+    if cb is not None:
+        cb.nodes = first.nodes
+    ls = _run_local_search(inst, bnb, greedy, seeds, time_limit, stop, cb, clock)
+    if ls.actions is not None:
+        seeds = seeds + [ls.actions]
+    result = bnb.solve(stop=criteria(nodes_done=first.nodes), callbacks=cb, band=div.band,
+                       band_limit=div.band_limit, collect_band=collect_band,
+                       incumbent_actions=greedy, incumbents=seeds)
+    result.nodes += first.nodes
+    result.first_incumbent_s = first.first_incumbent_s
+    result.elapsed_s = clock.elapsed()
+    return result
+
+
+def _run_local_search(inst: Instance, bnb: BranchAndBound, greedy, seeds, time_limit, stop,
+                      callbacks: Optional[Callbacks], clock: Clock):
+    from .local import LocalSearch
+
+    picked0 = sum(1 << g for g in range(inst.n_goals) if inst.in_payload[g])
+    root = bnb.bound(inst.start, np.full(inst.n_samples, inst.start_time), picked0, 0, 0.0)
+    lb = 0.0 if root is None else float(root)
+
+    def progress(cost: Optional[float], elapsed: float) -> Progress:
+        return Progress(nodes=0, elapsed_s=elapsed, incumbent=cost,
+                        lower_bound=lb if cost is None else min(lb, cost), open_nodes=0,
+                        phase="search")
+
+    def on_improve(cost: float, actions, elapsed: float) -> None:
+        if callbacks is not None:
+            pr = progress(cost, elapsed)
+            callbacks.on_incumbent(float(cost), pr)
+            callbacks.on_progress(pr)
+
+    def on_progress(cost: Optional[float], elapsed: float) -> None:
+        if callbacks is not None:
+            callbacks.on_progress(progress(cost, elapsed))
+
+    return LocalSearch(inst).run([greedy] + list(seeds), time_limit=local_budget(inst, time_limit),
+                                 stop=stop, stagnation=local_stagnation(inst),
+                                 on_improve=on_improve, on_progress=on_progress, clock=clock)
 
 
 class _FirstFeasible:

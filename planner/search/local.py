@@ -1,0 +1,436 @@
+"""Iterated local search over action sequences (issue 10, point 1).
+
+A plan is a list of coded actions ``(0, g)`` (pick) and ``(1, g)`` (place),
+the branch and bound's own coding.  Every candidate is scored exactly on the
+N samples with the same arithmetic as the branch and bound's ``_step`` and
+``complete_cost`` (so the cost of a plan here is the cost the search would
+give it, and ``planner.plan.evaluate`` agrees to rounding), under all the
+constraints of section 4 and 5: capacity, each goal picked before placed,
+payload goals delivered, ``must_attempt`` goals always placed, ``must_skip``
+goals never touched, every placed goal at or above its minimum success.
+
+Moves: remove a goal (its pick and place), insert a skipped goal (every pick
+position, the place within a few positions after it), move one action to
+another position, relocate a goal (remove and best reinsertion).  The
+descent takes the first improving move in a seeded random order until none
+improves (a local optimum); a perturbation then removes a few goals at
+random, relocates one at random, reinserts skipped goals greedily and
+descends again; the new local optimum replaces the current one when it is
+no costlier (or, now and then, anyway: a random walk), and the search goes
+back to the best plan after a run of rounds without improvement.
+
+Incremental evaluation: the time vectors after every prefix of the current
+plan are kept, so a candidate is run only from its first changed action;
+a candidate is dropped as soon as the cost already final plus the skip cost
+of the goals it never places exceeds the cost to beat.
+
+Everything random comes from one ``random.Random(seed)``: the same inputs
+and the same number of rounds give the same plan.  The search stops at its
+time budget, its round limit, after ``stagnation`` rounds without
+improvement, or when the stopping criterion says so (asked about every
+2 ms, with the progress of phase ``search``).
+"""
+
+from __future__ import annotations
+
+import random
+from dataclasses import dataclass, field
+from typing import Callable, Optional, Sequence
+
+import numpy as np
+
+from ..plan import EPS, Instance
+from .stop import Clock, Progress, StoppingCriterion
+
+Coded = tuple[int, int]
+
+INSERT_WINDOW = 6  # a place is inserted at most this many actions after its pick
+CHECK_EVERY = 32  # evaluations between two looks at the stopping criterion and clock
+
+
+@dataclass
+class LocalResult:
+    actions: Optional[list[Coded]]  # best plan found (None: no feasible plan found)
+    cost: float  # its cost (inf when none)
+    improvements: list[tuple[float, float]] = field(default_factory=list)  # (elapsed s, cost)
+    rounds: int = 0
+    evaluations: int = 0
+    elapsed_s: float = 0.0
+    stopped_by: Optional[str] = None  # "time", "stop", "rounds", "stagnation"
+
+
+class _Stopped(Exception):
+    pass
+
+
+class LocalSearch:
+    def __init__(self, inst: Instance, *, seed: Optional[int] = None):
+        self.inst = inst
+        G = inst.n_goals
+        self.G, self.N = G, inst.n_samples
+        self.T = inst.world.T
+        self.dist = inst.world.dist
+        self.il = [int(x) for x in inst.item_loc]
+        self.de = [int(x) for x in inst.dest]
+        self.avail = inst.avail.tolist()
+        self.tmin = inst.t_min.tolist()
+        self.tmax = inst.t_max.tolist()
+        self.ps, self.pl = inst.pick_s, inst.place_s
+        self.skipc = inst.skip_cost.tolist()
+        self.rw = inst.robot_weight.tolist()
+        self.ms = (inst.min_success - EPS).tolist()
+        self.must = inst.must_attempt.tolist()
+        self.mskip = inst.must_skip.tolist()
+        self.payload = inst.in_payload.tolist()
+        self.cap = inst.capacity
+        skip = inst.must_skip
+        self.base = float(inst.skip_cost[skip].sum())
+        self.allowed = [g for g in range(G) if not skip[g]]
+        self.required = [g for g in range(G) if self.must[g] or self.payload[g]]
+        if seed is None:
+            seed = int(getattr(inst.scenario.simulation, "seed", 0))
+        self.rng = random.Random(seed)
+        self.t0 = np.full(self.N, inst.start_time)
+        self.evaluations = 0
+
+    # ------------------------------------------------------------------
+    # validity and exact cost
+
+    def valid(self, seq: Sequence[Coded], complete: bool = True) -> bool:
+        """Section 4's rules and the constraints that do not need the samples
+        (``complete=False``: a part of a plan, whose load need not end empty
+        and which need not place the required goals yet)."""
+        picked = [bool(p) for p in self.payload]
+        placed = [False] * self.G
+        load = sum(picked)
+        for kind, g in seq:
+            if self.mskip[g]:
+                return False
+            if kind == 0:
+                if picked[g]:
+                    return False
+                picked[g] = True
+                load += 1
+                if load > self.cap:
+                    return False
+            else:
+                if not picked[g] or placed[g]:
+                    return False
+                placed[g] = True
+                load -= 1
+        if not complete:
+            return True
+        if load:
+            return False
+        return all(placed[g] for g in self.required)
+
+    def _final(self, acc: float, seq: Sequence[Coded]) -> float:
+        """The branch and bound's ``complete_cost`` of a complete plan."""
+        placed = {g for k, g in seq if k == 1}
+        rest = sum(self.skipc[g] for g in self.allowed if g not in placed)
+        return acc + self.base + float(rest)
+
+    def states(self, seq: Sequence[Coded], start: int = 0, prefix=None):
+        """(loc, t, acc) before the first action and after each action; None
+        when a placed goal misses its minimum success."""
+        out = list(prefix[: start + 1]) if prefix is not None else [(self.inst.start, self.t0, 0.0)]
+        loc, t, acc = out[start]
+        for kind, g in seq[start:]:
+            loc, t, acc = self._act(loc, t, acc, kind, g)
+            if t is None:
+                return None
+            out.append((loc, t, acc))
+        return out
+
+    def _act(self, loc, t, acc, kind, g):
+        if kind == 0:
+            i = self.il[g]
+            tn = np.maximum(t + self.T[loc, i], self.avail[g]) + self.ps
+            return i, tn, acc + self.rw[g] * self.dist[loc, i]
+        d = self.de[g]
+        tn = np.maximum(t + self.T[loc, d] + self.pl, self.tmin[g])
+        P = np.count_nonzero(tn <= self.tmax[g]) / self.N
+        if P < self.ms[g]:
+            return d, None, acc
+        return d, tn, acc + self.skipc[g] * (1.0 - P) + self.rw[g] * self.dist[loc, d]
+
+    def cost(self, seq: Sequence[Coded]) -> Optional[float]:
+        """Exact cost of a plan (None: not valid or not feasible)."""
+        if not self.valid(seq):
+            return None
+        st = self.states(seq)
+        if st is None:
+            return None
+        return self._final(st[-1][2], seq)
+
+    # ------------------------------------------------------------------
+    # the search
+
+    def run(self, initial: Sequence[Sequence[Coded]] = (), *, time_limit: Optional[float] = None,
+            stop: Optional[StoppingCriterion] = None, max_rounds: Optional[int] = None,
+            stagnation: Optional[int] = None,
+            on_improve: Optional[Callable[[float, list[Coded], float], None]] = None,
+            clock: Optional[Clock] = None, progress_every: float = 0.25,
+            on_progress: Optional[Callable[[float, float], None]] = None) -> LocalResult:
+        """Improve the best of ``initial`` (and of the empty plan).  Calls
+        ``on_improve(cost, actions, elapsed)`` at each new best plan and
+        ``on_progress(cost, elapsed)`` at least every ``progress_every`` s."""
+        clock = clock or Clock()
+        t_start = clock.elapsed()
+        res = LocalResult(None, np.inf)
+        self.evaluations = 0
+        self._clock, self._stop, self._deadline = clock, stop, (
+            None if time_limit is None else t_start + time_limit)
+        self._next_check = 0
+        self._best_cost = np.inf
+        self._on_progress, self._progress_every = on_progress, progress_every
+        self._last_report = clock.elapsed()
+
+        best_seq: Optional[list[Coded]] = None
+        best_cost = np.inf
+        for seq in [[]] + [list(s) for s in initial]:
+            c = self.cost(seq)
+            if c is not None and c < best_cost - 1e-12:
+                best_seq, best_cost = seq, c
+        if best_seq is None:
+            best_seq, best_cost = self._repair(list(initial[0]) if initial else [])
+        if best_seq is None:
+            res.elapsed_s = clock.elapsed() - t_start
+            res.stopped_by = "infeasible start"
+            return res
+
+        def improved(c: float, seq: list[Coded]) -> None:
+            self._best_cost = c
+            res.improvements.append((clock.elapsed() - t_start, c))
+            if on_improve is not None:
+                on_improve(c, list(seq), clock.elapsed())
+
+        improved(best_cost, best_seq)
+        cur, cur_cost = list(best_seq), best_cost
+        since = 0
+        try:
+            cur, cur_cost = self._descend(cur, cur_cost)
+            if cur_cost < best_cost - 1e-12:
+                best_seq, best_cost = list(cur), cur_cost
+                improved(best_cost, best_seq)
+            while True:
+                if max_rounds is not None and res.rounds >= max_rounds:
+                    res.stopped_by = "rounds"
+                    break
+                if stagnation is not None and since >= stagnation:
+                    res.stopped_by = "stagnation"
+                    break
+                res.rounds += 1
+                cand = self._perturb(cur)
+                c = self.cost(cand)
+                if c is None:
+                    since += 1
+                    continue
+                cand, c = self._descend(cand, c)
+                if c < best_cost - 1e-12:
+                    best_seq, best_cost = list(cand), c
+                    improved(best_cost, best_seq)
+                    since = 0
+                else:
+                    since += 1
+                if c <= cur_cost + 1e-12 or self.rng.random() < 0.05:
+                    cur, cur_cost = cand, c
+                if since and since % 20 == 0:
+                    cur, cur_cost = list(best_seq), best_cost
+        except _Stopped as e:
+            res.stopped_by = str(e)
+        res.actions, res.cost = best_seq, best_cost
+        res.evaluations = self.evaluations
+        res.elapsed_s = clock.elapsed() - t_start
+        return res
+
+    def _tick(self) -> None:
+        self.evaluations += 1
+        if self.evaluations < self._next_check:
+            return
+        self._next_check = self.evaluations + CHECK_EVERY
+        el = self._clock.elapsed()
+        if self._deadline is not None and el >= self._deadline:
+            raise _Stopped("time")
+        inc = None if not np.isfinite(self._best_cost) else float(self._best_cost)
+        if self._on_progress is not None and el - self._last_report >= self._progress_every:
+            self._last_report = el
+            self._on_progress(inc, el)
+        if self._stop is not None and self._stop(Progress(
+                nodes=0, elapsed_s=el, incumbent=inc, lower_bound=0.0, open_nodes=0)):
+            raise _Stopped("stop")
+
+    def _repair(self, seq: list[Coded]) -> tuple[Optional[list[Coded]], float]:
+        """A feasible plan when no start is: the required goals (must-attempt
+        and payload) inserted one by one, each at its cheapest feasible
+        position, in every order of them (up to 120 orders)."""
+        import itertools
+
+        best: tuple[Optional[list[Coded]], float] = (None, np.inf)
+        for order in itertools.islice(itertools.permutations(self.required), 120):
+            plan: list[Coded] = []
+            for g in order:
+                choice = None
+                for cand in self._insertions(plan, g, window=len(plan) + 1):
+                    self._tick()
+                    if not self.valid(cand, complete=False):
+                        continue
+                    st = self.states(cand)
+                    if st is not None and (choice is None or st[-1][2] < choice[1]):
+                        choice = (cand, st[-1][2])
+                if choice is None:
+                    break
+                plan = choice[0]
+            else:
+                c = self.cost(plan)
+                if c is not None and c < best[1]:
+                    best = (plan, c)
+        return best
+
+    # ------------------------------------------------------------------
+    def _loads(self, seq: Sequence[Coded]) -> list[int]:
+        load = sum(self.payload)
+        out = [load]
+        for kind, _ in seq:
+            load += 1 if kind == 0 else -1
+            out.append(load)
+        return out
+
+    def _insertions(self, seq: list[Coded], g: int, window: int = INSERT_WINDOW):
+        """Every way to insert goal g (not in seq) with its place at most
+        ``window`` actions after its pick, within the capacity."""
+        loads = self._loads(seq)  # the payload counts as carried from the start
+        if self.payload[g]:  # carried until its place at j
+            for j in range(len(seq) + 1):
+                if loads[j] > self.cap:
+                    break
+                yield seq[:j] + [(1, g)] + seq[j:]
+            return
+        L = len(seq)
+        for i in range(L + 1):
+            if loads[i] >= self.cap:
+                continue
+            for j in range(i, min(L, i + window) + 1):
+                if j > i and loads[j] >= self.cap:
+                    break
+                yield seq[:i] + [(0, g)] + seq[i:j] + [(1, g)] + seq[j:]
+
+    def _try(self, cur: list[Coded], prefix, cand: list[Coded], limit: float) -> Optional[float]:
+        """Exact cost of cand if it is feasible and below limit (else None),
+        run from its first action that differs from cur."""
+        self._tick()
+        if not self.valid(cand):
+            return None
+        p = 0
+        m = min(len(cur), len(cand))
+        while p < m and cur[p] == cand[p]:
+            p += 1
+        placed = [False] * self.G
+        for k, g in cand:
+            if k == 1:
+                placed[g] = True
+        rest = self.base + sum(self.skipc[g] for g in self.allowed if not placed[g])
+        if rest > limit:
+            return None
+        loc, t, acc = prefix[p]
+        for kind, g in cand[p:]:
+            loc, t, acc = self._act(loc, t, acc, kind, g)
+            if t is None or acc + rest > limit:
+                return None
+        c = acc + rest
+        return c if c < limit else None
+
+    def _neighbours(self, cur: list[Coded]):
+        """All moves of the neighbourhood, in a random order of kinds and goals."""
+        rng = self.rng
+        placed = [g for k, g in cur if k == 1]
+        inplan = set(placed)
+        optional = [g for g in placed if not self.must[g] and not self.payload[g]]
+        skipped = [g for g in self.allowed if g not in inplan]
+        kinds = ["remove", "insert", "move", "relocate"]
+        rng.shuffle(kinds)
+        for kind in kinds:
+            if kind == "remove":
+                gs = optional[:]
+                rng.shuffle(gs)
+                for g in gs:
+                    yield [a for a in cur if a[1] != g]
+            elif kind == "insert":
+                gs = skipped[:]
+                rng.shuffle(gs)
+                for g in gs:
+                    yield from self._insertions(cur, g)
+            elif kind == "relocate":
+                gs = placed[:]
+                rng.shuffle(gs)
+                for g in gs:
+                    rest = [a for a in cur if a[1] != g]
+                    yield from self._insertions(rest, g)
+            else:
+                L = len(cur)
+                pos = list(range(L))
+                rng.shuffle(pos)
+                for a in pos:
+                    act = cur[a]
+                    rest = cur[:a] + cur[a + 1:]
+                    for b in range(L):
+                        if b == a:
+                            continue
+                        cand = rest[:b] + [act] + rest[b:]
+                        if self.valid(cand):
+                            yield cand
+
+    def _descend(self, cur: list[Coded], cost: float) -> tuple[list[Coded], float]:
+        """First improvement until no move improves."""
+        prefix = self.states(cur)
+        while True:
+            for cand in self._neighbours(cur):
+                c = self._try(cur, prefix, cand, cost - 1e-9 * max(1.0, abs(cost)))
+                if c is not None:
+                    p = 0
+                    while p < min(len(cur), len(cand)) and cur[p] == cand[p]:
+                        p += 1
+                    cur, cost = cand, c
+                    prefix = self.states(cur, p, prefix)
+                    break
+            else:
+                return cur, cost
+
+    def _perturb(self, cur: list[Coded]) -> list[Coded]:
+        rng = self.rng
+        seq = list(cur)
+        optional = [g for k, g in seq if k == 1 and not self.must[g] and not self.payload[g]]
+        rng.shuffle(optional)
+        k = rng.randint(1, 3) if optional else 0
+        for g in optional[:k]:
+            seq = [a for a in seq if a[1] != g]
+        placed = [g for kk, g in seq if kk == 1]
+        if placed and rng.random() < 0.7:
+            g = rng.choice(placed)
+            rest = [a for a in seq if a[1] != g]
+            opts = list(self._insertions(rest, g, window=3))
+            if opts:
+                seq = rng.choice(opts)
+        # greedy reinsertion of skipped goals (random order), best position each
+        inplan = {g for kk, g in seq if kk == 1}
+        skipped = [g for g in self.allowed if g not in inplan and g not in optional[:k]]
+        rng.shuffle(skipped)
+        cost = self.cost(seq)
+        if cost is None:
+            return seq
+        for g in skipped:
+            prefix = self.states(seq)
+            best = None
+            for cand in self._insertions(seq, g):
+                c = self._try(seq, prefix, cand, cost if best is None else best[1])
+                if c is not None:
+                    best = (cand, c)
+            if best is not None:
+                seq, cost = best
+        return seq
+
+
+def local_search(inst: Instance, initial: Sequence[Sequence[Coded]] = (), **kw) -> LocalResult:
+    """Run :class:`LocalSearch` with the scenario's seed (see ``LocalSearch.run``)."""
+    seed = kw.pop("seed", None)
+    return LocalSearch(inst, seed=seed).run(initial, **kw)

@@ -1,0 +1,248 @@
+"""The iterated local search (planner.search.local): exact costs, constraints,
+determinism, cancellation, and the exact optimum of solve() with it."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from planner.plan import Instance, evaluate
+from planner.presets import random_document, random_scenario
+from planner.scenario import parse_scenario
+from planner.search import Callbacks, Cancelled, FunctionCallbacks, Status, solve
+from planner.search.bnb import _to_actions, greedy_plan
+from planner.search.local import LocalSearch, local_search
+
+from .enumerator import enumerate_plans
+
+ROUNDS = 40
+
+
+def instance(k: int):
+    """4 to 6 goals, N 100 to 200, capacity 1 or 2, and the model's
+    constraints (must-attempt, must-skip, minimum success, availability,
+    a payload)."""
+    rng = np.random.default_rng(5000 + k)
+    n = 4 + k % 3
+    cap = 1 + (k // 3) % 2
+    doc = random_document(n, seed=100 + k, samples=100 + 50 * (k % 3), capacity=cap,
+                          minutes_per_goal=3.0)
+    goals = doc["goals"]
+    ids = [g["id"] for g in goals]
+    for g in goals:
+        if rng.random() < 0.4:
+            g["min_success"] = float(np.round(rng.uniform(0.3, 0.9), 2))
+    for it in doc["items"]:
+        if rng.random() < 0.3:
+            it["available_at"] = float(np.round(rng.uniform(0, 600)))
+    must, skip = [], []
+    if rng.random() < 0.4:
+        must.append(ids[int(rng.integers(n))])
+    if rng.random() < 0.4:
+        cand = [i for i in ids if i not in must]
+        skip.append(cand[int(rng.integers(len(cand)))])
+    if rng.random() < 0.2:
+        cand = [g for g in goals if g["id"] not in skip]
+        doc["robot"]["payload"] = [cand[int(rng.integers(len(cand)))]["item"]]
+    doc["constraints"] = {"must_attempt": must, "must_skip": skip}
+    return parse_scenario(doc)
+
+
+CASES = list(range(36))
+
+
+def _run(inst, rounds=ROUNDS, **kw):
+    return local_search(inst, [greedy_plan(inst)], max_rounds=rounds, **kw)
+
+
+def _check_constraints(inst, actions):
+    ev = evaluate(inst, actions)
+    assert ev.feasible, ev.violations
+    ids = inst.goal_ids
+    for g in range(inst.n_goals):
+        if inst.must_attempt[g] or inst.in_payload[g]:
+            assert ids[g] in ev.attempted
+        if inst.must_skip[g]:
+            assert all(a[1] != ids[g] for a in actions)
+    load = int(inst.in_payload.sum())
+    for kind, _ in actions:
+        load += 1 if kind == "pick" else -1
+        assert 0 <= load <= inst.capacity
+    for gid in ev.attempted:
+        g = ids.index(gid)
+        assert ev.success[gid] >= inst.min_success[g] - 1e-9
+    return ev
+
+
+def test_family_covers_constraints():
+    scs = [instance(k) for k in CASES]
+    assert {len(s.goals) for s in scs} == {4, 5, 6}
+    assert {s.robot.capacity for s in scs} == {1, 2}
+    assert any(s.constraints.must_attempt for s in scs)
+    assert any(s.constraints.must_skip for s in scs)
+    assert any(s.robot.payload for s in scs)
+    assert any(g.min_success is not None for s in scs for g in s.goals)
+
+
+@pytest.fixture(scope="module")
+def outcomes():
+    out = {}
+    for k in CASES:
+        sc = instance(k)
+        inst = Instance.build(sc)
+        ref = enumerate_plans(sc, inst.world)
+        out[k] = (inst, ref, _run(inst))
+    return out
+
+
+@pytest.mark.parametrize("k", CASES)
+def test_local_search_plan_is_feasible_and_exact(outcomes, k):
+    inst, ref, r = outcomes[k]
+    if not np.isfinite(ref.cost):
+        assert r.actions is None or not evaluate(inst, _to_actions(inst, r.actions)).feasible
+        return
+    assert r.actions is not None
+    ev = _check_constraints(inst, _to_actions(inst, r.actions))
+    assert r.cost == pytest.approx(ev.cost, rel=1e-9, abs=1e-9)
+    assert r.cost >= ref.cost - 1e-9 * max(1.0, ref.cost)
+    # every reported improvement is a real plan's cost, decreasing
+    costs = [c for _, c in r.improvements]
+    assert costs == sorted(costs, reverse=True)
+    assert costs[-1] == r.cost
+
+
+def test_local_search_finds_most_optima(outcomes):
+    feasible = [k for k in CASES if np.isfinite(outcomes[k][1].cost)]
+    hits = [k for k in feasible
+            if outcomes[k][2].cost <= outcomes[k][1].cost + 1e-9 * max(1.0, outcomes[k][1].cost)]
+    print(f"local search found the enumerator's optimum on {len(hits)}/{len(feasible)}")
+    assert len(hits) >= 0.8 * len(feasible), (len(hits), len(feasible))
+
+
+def test_cost_function_matches_evaluate_on_random_plans():
+    inst = Instance.build(random_scenario(7, 3, samples=150))
+    ls = LocalSearch(inst, seed=1)
+    rng = np.random.default_rng(0)
+    checked = 0
+    for _ in range(200):
+        goals = rng.permutation(inst.n_goals)[: rng.integers(0, inst.n_goals + 1)]
+        seq = []
+        for g in goals:
+            seq += [(0, int(g)), (1, int(g))]
+        if len(seq) > 2 and rng.random() < 0.5:  # carry two at once
+            seq[1], seq[2] = seq[2], seq[1]
+        c = ls.cost(seq)
+        ev = evaluate(inst, _to_actions(inst, seq))
+        if c is None:
+            assert not ev.feasible
+        else:
+            assert ev.feasible
+            assert c == pytest.approx(ev.cost, rel=1e-12, abs=1e-9)
+            checked += 1
+    assert checked > 20
+
+
+def test_capacity_one_never_carries_two():
+    doc = random_document(6, seed=4, samples=120, capacity=1, minutes_per_goal=3.0)
+    inst = Instance.build(parse_scenario(doc))
+    r = _run(inst)
+    _check_constraints(inst, _to_actions(inst, r.actions))
+
+
+def test_must_attempt_and_must_skip_and_min_success_respected():
+    doc = random_document(6, seed=9, samples=150, capacity=2, minutes_per_goal=3.0)
+    doc["constraints"] = {"must_attempt": ["g2"], "must_skip": ["g1", "g4"]}
+    for g in doc["goals"]:
+        g["min_success"] = 0.8
+    sc = parse_scenario(doc)
+    inst = Instance.build(sc)
+    ref = enumerate_plans(sc, inst.world)
+    r = _run(inst)
+    if not np.isfinite(ref.cost):
+        pytest.skip("no feasible plan for this draw")
+    ev = _check_constraints(inst, _to_actions(inst, r.actions))
+    assert "g2" in ev.attempted and "g1" not in ev.attempted and "g4" not in ev.attempted
+    assert r.cost >= ref.cost - 1e-9
+
+
+def test_deterministic_for_a_seed():
+    inst = Instance.build(random_scenario(12, 2, samples=200, window_minutes=(10.0, 25.0)))
+    a = _run(inst, rounds=15)
+    b = _run(inst, rounds=15)
+    assert a.actions == b.actions and a.cost == b.cost
+    assert [c for _, c in a.improvements] == [c for _, c in b.improvements]
+    assert a.evaluations == b.evaluations
+
+
+def test_stops_on_cancel():
+    inst = Instance.build(random_scenario(20, 0, samples=200))
+    calls = []
+
+    def requested():
+        calls.append(1)
+        return len(calls) > 3
+
+    r = local_search(inst, [greedy_plan(inst)], stop=Cancelled(requested))
+    assert r.stopped_by == "stop"
+    assert r.actions is not None and r.cost == pytest.approx(
+        evaluate(inst, _to_actions(inst, r.actions)).cost, rel=1e-9)
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_solve_with_local_search_is_exact(monkeypatch, seed):
+    # a probe too short to prove anything: the local search runs, then the
+    # branch and bound proves the same optimum as without it
+    import planner.search as search
+
+    monkeypatch.setattr(search, "LOCAL_PROBE_S", 1e-6)
+    inst = Instance.build(random_scenario(9, seed, samples=150))
+    seen = []
+    a = solve(inst, callbacks=FunctionCallbacks(seen.append))
+    b = solve(inst, local_search=False)
+    assert a.status == b.status == Status.OPTIMAL
+    assert a.best.cost == pytest.approx(b.best.cost, rel=1e-9)
+    assert a.lower_bound == pytest.approx(b.lower_bound, rel=1e-9)
+    assert any(p.phase == "search" and p.nodes == 0 and p.open_nodes == 0 for p in seen)
+    assert all(x.elapsed_s <= y.elapsed_s + 1e-9 for x, y in zip(seen, seen[1:]))
+
+
+def test_solve_probe_proves_small_instances_without_local_search():
+    inst = Instance.build(random_scenario(9, 0, samples=150))
+    seen = []
+    r = solve(inst, callbacks=FunctionCallbacks(seen.append))
+    assert r.status == Status.OPTIMAL
+    assert not any(p.nodes == 0 and p.open_nodes == 0 and p.incumbent is not None
+                   for p in seen[1:])
+
+
+def test_solve_keeps_the_node_limit_exact(monkeypatch):
+    import planner.search as search
+
+    monkeypatch.setattr(search, "LOCAL_PROBE_S", 1e-6)
+    inst = Instance.build(random_scenario(12, 0, samples=150, window_minutes=(10.0, 25.0)))
+    r = solve(inst, node_limit=300, local_search=True)
+    assert r.nodes <= 300
+    assert r.best is not None and r.best.feasible
+
+
+def test_solve_answer_is_at_least_as_good_as_local_search_at_a_cap():
+    inst = Instance.build(random_scenario(15, 1, samples=200, window_minutes=(10.0, 25.0)))
+    found = []
+
+    class Rec(Callbacks):
+        def on_incumbent(self, cost, progress):
+            if progress.nodes == 0:
+                found.append(cost)
+
+    r = solve(inst, local_search=True, time_limit=3.0, callbacks=Rec())
+    assert found, "the local search reported no plan"
+    assert r.best is not None and r.best.feasible
+    assert r.best.cost <= min(found) + 1e-9 * min(found)
+    assert r.lower_bound <= r.best.cost + 1e-9
+
+
+def test_solve_cancel_during_local_search():
+    inst = Instance.build(random_scenario(15, 0, samples=200))
+    r = solve(inst, stop=Cancelled(lambda: True), local_search=True)
+    assert r.status == Status.CANCELLED
+    assert r.best is not None and r.best.feasible
