@@ -123,7 +123,8 @@ def diverse_plans(result: SolveResult, div: Diversity) -> list[Evaluation]:
 def review(problem: Instance | Scenario, *, workers: Optional[int] = None,
            time_limit: Optional[float] = None, callbacks: Optional[Callbacks] = None,
            stop: Optional[StoppingCriterion] = None,
-           with_sensitivity: bool = True, with_skipped: bool = True) -> Review:
+           with_sensitivity: bool = True, with_skipped: bool = True,
+           max_open_bytes: Optional[int] = None) -> Review:
     """Optimum and band, diverse plans, the deadline sensitivity table and why
     each skipped goal was skipped; the re-solves run in ``workers`` processes,
     each seeded with the plans known to be feasible in it.  Progress goes to
@@ -134,7 +135,9 @@ def review(problem: Instance | Scenario, *, workers: Optional[int] = None,
     clock = Clock()
     inst = problem if isinstance(problem, Instance) else Instance.build(problem)
     div = inst.scenario.diversity
-    result = solve(inst, time_limit=time_limit, stop=stop, collect_band=True, callbacks=callbacks)
+    mem = {} if max_open_bytes is None else {"max_open_bytes": max_open_bytes}
+    result = solve(inst, time_limit=time_limit, stop=stop, collect_band=True, callbacks=callbacks,
+                   **mem)
     diverse = diverse_plans(result, div)
     rt = relax_tasks(inst, result) if with_sensitivity and result.best is not None else []
     qt = require_tasks(inst, result) if with_skipped else []

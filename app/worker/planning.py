@@ -220,7 +220,8 @@ def _plan(factory: sessionmaker[Session], job_id: int, attempt: int, settings: S
     try:
         inst = convert.revision_instance(session_scenario, rev_scenario)
         rv = review(inst, workers=review_workers(settings), time_limit=settings.solve_time_limit,
-                    stop=Cancelled(run.cancelled), callbacks=_ProgressCallbacks(run))
+                    stop=Cancelled(run.cancelled), callbacks=_ProgressCallbacks(run),
+                    max_open_bytes=settings.search_memory_bytes)
     finally:
         run.stop()
     if run.interrupted.is_set():

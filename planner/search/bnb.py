@@ -45,12 +45,21 @@ REPORT_EVERY_S = 0.25  # progress reports: at least twice a second
 STOP_EVERY = 16  # expansions between two looks at the stopping criteria
 DIVE_EVERY = 200  # best-first expansions between two dives for incumbents
 DOMINANCE_LIST = 24  # entries kept per dominance key (more: no check; still exact)
-MAX_OPEN_BYTES = 6 * 2**30  # open nodes' time vectors: stop (with the gap) beyond this
+MAX_OPEN_BYTES = 6 * 2**30  # nodes' time vectors: stop (with the gap) beyond this
+COMPACT_FROM = 256 * 2**20  # beyond this many bytes of times, open nodes keep float32 copies
+_F32_UP = np.float32(np.inf)
+_F32_DOWN = np.float32(-np.inf)
 
 
 class _Node:
+    # t: the exact (float64) sample times, kept by the root and by expanded
+    # nodes while some child of theirs is open (``pending``: children are
+    # rebuilt from them); every other node keeps only t32, its times rounded
+    # to the nearest float32, and tmin/tmax (exact), and gets t back from its
+    # ancestors' when needed (_exact_t).  settled: no longer open
     __slots__ = ("loc", "picked", "placed", "load", "t", "accrued", "parent",
-                 "action", "order", "bound", "depth", "dead", "expanded", "dive")
+                 "action", "order", "bound", "depth", "dead", "expanded", "dive",
+                 "t32", "tmin", "tmax", "pending", "settled")
 
     def __init__(self, loc, picked, placed, load, t, accrued, parent, action, order, bound, depth):
         self.loc = loc
@@ -67,6 +76,12 @@ class _Node:
         self.dead = False
         self.expanded = False
         self.dive = False
+        self.t32 = None
+        self.pending = 0
+        self.settled = False
+        if t is not None:
+            self.tmin = float(t.min())
+            self.tmax = float(t.max())
 
     def actions(self) -> list[tuple[int, int]]:
         out = []
@@ -115,9 +130,11 @@ class _Band:
 
 
 class BranchAndBound:
-    def __init__(self, inst: Instance, max_open_bytes: int = MAX_OPEN_BYTES):
+    def __init__(self, inst: Instance, max_open_bytes: int = MAX_OPEN_BYTES,
+                 compact_from: int = COMPACT_FROM):
         self.inst = inst
         self.max_open_bytes = max_open_bytes
+        self.compact_from = compact_from
         G = inst.n_goals
         self.G = G
         self.N = inst.n_samples
@@ -162,8 +179,13 @@ class BranchAndBound:
         self.allowed = [g for g in range(G) if not skip[g]]
         self.dist = dist
         self.inv_n = 1.0 / self.N
+        # the bound's comparison goes into this buffer and is summed as uint8
+        # (counts are exact integers, so P is the same as a float sum's)
+        self._cmp = np.empty((2 * G, self.N), dtype=bool)
+        self._cnt = np.uint16 if self.N < 2**16 else np.int64
         self.stats_dominated = 0
         self.stats_pruned = 0
+        self.stats_open = self.stats_open_bytes = 0
 
     # ------------------------------------------------------------------
     def bound(self, loc: int, t: np.ndarray, picked: int, placed: int, accrued: float) -> Optional[float]:
@@ -171,7 +193,8 @@ class BranchAndBound:
         feasible plan is below it."""
         # success bound of every goal as carried (rows 0..G-1) and as open
         # (rows G..2G-1) in one comparison, then a plain loop over the goals
-        P = ((t <= self.Q[loc]).sum(axis=1) * self.inv_n).tolist()
+        cmp = np.less_equal(t, self.Q[loc], out=self._cmp)
+        P = (np.add.reduce(cmp.view(np.uint8), axis=1, dtype=self._cnt) * self.inv_n).tolist()
         G = self.G
         lb = accrued + self.base
         skipc, rw, ms, must = self.skipc, self.rw, self.ms, self.must
@@ -235,6 +258,11 @@ class BranchAndBound:
         open_heap: list = []
         counter = 0
         dom: dict = {}
+        held = 0  # bytes of time vectors the nodes hold now (the memory guard's measure)
+        compact_from = self.compact_from
+        fresh: dict = {}  # exact times of the last expansion's children (not counted: one expansion)
+        peak = 0
+        exact_t = self._exact_t
 
         def threshold() -> float:
             if bandrec is not None and np.isfinite(best_cost):
@@ -274,13 +302,32 @@ class BranchAndBound:
             if lst is None:
                 dom[key] = [node]
                 return False
+            # the same tests as on exact times: tmin/tmax are a necessary
+            # condition, t32 decides unless a time lies within its rounding
+            tmin, tmax = node.tmin, node.tmax
+            br = None
             for other in lst:
-                if other.accrued <= acc and (other.t <= t).all():
-                    return True
+                if other.accrued <= acc and other.tmin <= tmin and other.tmax <= tmax:
+                    o = other.t
+                    if o is not None:
+                        if (o <= t).all():
+                            return True
+                    else:
+                        if br is None:
+                            br = _brackets(t)
+                        td, tu = br
+                        o = other.t32
+                        if (o > tu).any():  # some time surely later than t
+                            continue
+                        if (o < td).all() or (exact_t(other) <= t).all():
+                            return True
             keep = []
+            acc = node.accrued
             for other in lst:
-                if node.accrued <= other.accrued + 1e-12 and (t <= other.t).all():
+                if acc <= other.accrued + 1e-12 and tmin <= other.tmin and tmax <= other.tmax \
+                        and self._leq(t, other, br):
                     other.dead = True
+                    release(other)
                 else:
                     keep.append(other)
             if len(keep) < DOMINANCE_LIST:
@@ -293,11 +340,82 @@ class BranchAndBound:
             counter += 1
             heapq.heappush(open_heap, (node.bound, -node.depth, counter, node))
 
+        def store(node: _Node) -> None:
+            """An open node keeps its times as float32 only (see _exact_t),
+            once the nodes hold more than compact_from bytes (before: its
+            exact times, which is faster)."""
+            nonlocal held, peak
+            if held <= compact_from:
+                held += node.t.nbytes
+                if held > peak:
+                    peak = held
+                return
+            node.t32 = node.t.astype(np.float32)
+            fresh[node] = node.t  # the last expansion's children: no replay if expanded next
+            node.t = None
+            held += node.t32.nbytes
+            if held > peak:
+                peak = held
+
+        def settle(node: _Node) -> None:
+            """The node is no longer open; its parent keeps exact times only
+            while some child is open."""
+            nonlocal held
+            if node.settled:
+                return
+            node.settled = True
+            if node.parent is not None:
+                unhold(node.parent)
+
+        def unhold(p: _Node) -> None:
+            nonlocal held
+            p.pending -= 1
+            if p.pending == 0 and p.dead:
+                drop(p)
+            elif p.pending == 0 and p.parent is not None and p.t is not None \
+                    and held > compact_from:
+                p.t32 = p.t.astype(np.float32)
+                held += p.t32.nbytes - p.t.nbytes
+                p.t = None
+
+        def drop(node: _Node) -> None:
+            """Times no test needs any more (the node left its dominance list
+            and has no open child; descendants replay through its parent)."""
+            nonlocal held
+            if node.parent is None:
+                return
+            if node.t is not None:
+                held -= node.t.nbytes
+                node.t = None
+            if node.t32 is not None:
+                held -= node.t32.nbytes
+                node.t32 = None
+
+        def release(node: _Node) -> None:
+            """A node just found dominated (dead)."""
+            if not node.expanded or node.pending == 0:
+                drop(node)
+            settle(node)
+
+        def restore(node: _Node) -> None:
+            """The exact times of an open node about to be expanded; it keeps
+            them from now on (its children are rebuilt from them)."""
+            nonlocal held, peak
+            if node.t is None:
+                t = fresh.get(node)
+                node.t = t if t is not None else exact_t(node)
+                held += node.t.nbytes - node.t32.nbytes
+                node.t32 = None
+                if held > peak:
+                    peak = held
+            settle(node)
+
         if root_bound is not None:
             root = _Node(inst.start, picked0, 0, bin(picked0).count("1"), t0, 0.0,
                          None, None, (), root_bound, 0)
             offer(root)
             push(root)
+            held = peak = t0.nbytes
         for seed in ([incumbent_actions] if incumbent_actions else []) + list(incumbents):
             self._seed(seed, offer)
 
@@ -307,7 +425,10 @@ class BranchAndBound:
         last_report = 0.0
         def expand(node: _Node) -> list[_Node]:
             """Push the node's children that survive bound and dominance."""
+            restore(node)
+            fresh.clear()
             node.expanded = True
+            node.pending += 1  # held until all children are made
             loc, t, picked, placed, load = node.loc, node.t, node.picked, node.placed, node.load
             acc = node.accrued
             depth = node.depth + 1
@@ -338,8 +459,11 @@ class BranchAndBound:
                 if cload == 0:
                     offer(child)
                     th = threshold()
+                store(child)
                 push(child)
+                node.pending += 1
                 kept.append(child)
+            unhold(node)  # the hold above
             return kept
 
         next_dive = 0
@@ -360,7 +484,7 @@ class BranchAndBound:
                     status = Status.CANCELLED if cancelled else None
                     stopped_by = "cancelled" if cancelled else "limit"
                     break
-            if counter * self.N * 8 > self.max_open_bytes:
+            if held > self.max_open_bytes:
                 stopped_by = "memory"
                 break
             if el - last_report >= REPORT_EVERY_S:
@@ -371,6 +495,7 @@ class BranchAndBound:
                 # complete plans (incumbents) come early on large problems
                 node, diving = diving, None
                 if node.dead or node.expanded or node.bound > threshold():
+                    settle(node)
                     continue
             else:
                 b, _, _, node = heapq.heappop(open_heap)
@@ -378,6 +503,7 @@ class BranchAndBound:
                     continue
                 if b > threshold():
                     self.stats_pruned += 1
+                    settle(node)
                     continue
             nodes += 1
             kids = expand(node)
@@ -389,6 +515,10 @@ class BranchAndBound:
 
         if status is None:
             status = Status.FEASIBLE if open_heap else Status.OPTIMAL
+        # what the open nodes (not expanded, not dominated) hold when it stops
+        live = [e[3] for e in open_heap if not (e[3].dead or e[3].expanded)]
+        self.stats_open = len(live)
+        self.stats_open_bytes = sum((n.t32 if n.t is None else n.t).nbytes for n in live)
         pr = progress()
         if status == Status.OPTIMAL:
             lower = best_cost if np.isfinite(best_cost) else np.inf
@@ -425,7 +555,35 @@ class BranchAndBound:
             band=band_evals, first_incumbent_s=first_inc_s, stopped_by=stopped_by,
             band_complete=band_complete,
             dominated=self.stats_dominated, pruned=self.stats_pruned,
+            peak_time_bytes=peak,
         )
+
+    def _exact_t(self, node: _Node) -> np.ndarray:
+        """The node's exact times: its own, or its parent's (an expanded node,
+        which keeps them) carried through its action by the same arithmetic
+        as when the node was made, so bit for bit the same."""
+        chain = []
+        while node.t is None:
+            chain.append(node)
+            node = node.parent
+        t = node.t
+        for n in reversed(chain):
+            p = n.parent
+            kind, g = n.action
+            t = self._step(p.loc, t, p.picked, p.placed, p.load, p.accrued, p.order, kind, g)[4]
+        return t
+
+    def _leq(self, t: np.ndarray, other: _Node, br=None) -> bool:
+        """t <= other's exact times in every sample (br: _brackets(t))."""
+        o = other.t
+        if o is not None:
+            return bool((t <= o).all())
+        td, tu = br if br is not None else _brackets(t)
+        o = other.t32
+        if (td > o).any():  # some time of t surely later
+            return False
+        return bool((tu < o).all() or (t <= self._exact_t(other)).all())
+
 
     def _step(self, loc: int, t: np.ndarray, picked: int, placed: int, load: int,
               acc: float, order: tuple, kind: int, g: int) -> Optional[tuple]:
@@ -466,6 +624,20 @@ class BranchAndBound:
             node = _Node(*state[:6], node, state[6], state[7], 0.0, 0)
         if node is not None:
             offer(node)
+
+
+def _brackets(t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The largest float32 <= t and the least float32 >= t, sample by sample.
+
+    A stored copy o (t rounded to the nearest float32) has the exact time x
+    strictly between o's float32 neighbours, so for float32 values
+    o < td  =>  x < succ(o) <= td <= t,   o > tu  =>  x > pred(o) >= tu >= t,
+    tu < o  =>  t <= tu <= pred(o) < x,   td > o  =>  t >= td >= succ(o) > x:
+    the comparisons with the copy decide only what the exact times decide."""
+    r = t.astype(np.float32)
+    td = np.where(r > t, np.nextafter(r, _F32_DOWN), r)
+    tu = np.where(r < t, np.nextafter(r, _F32_UP), r)
+    return td, tu
 
 
 def _node_cap(stop: Optional[StoppingCriterion]) -> float:

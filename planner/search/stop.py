@@ -197,6 +197,8 @@ class SolveResult:
     band_complete: bool = False  # the band was collected and the search ran to its end
     dominated: int = 0
     pruned: int = 0
+    # most bytes the nodes' sample-time vectors held at once (the memory guard's measure)
+    peak_time_bytes: int = 0
 
     @property
     def gap(self) -> Optional[float]:

@@ -1,0 +1,138 @@
+#!/usr/bin/env python
+"""A/B of the branch and bound's node cost and memory (issue 10, points 3 and 4).
+
+Run from the repository root:
+
+    .venv/bin/python bench/bnb_nodes.py [--quick] [--base-rev 0efdbf4] [--time-limit 60]
+
+For each row both versions of ``planner/search/bnb.py`` (the working tree's
+and the one at ``--base-rev``) solve the same instance (same seed, N = 1000
+samples) with the greedy incumbent, each in a fresh child process, the two
+alternating, so that each reports its own peak resident memory
+(``ru_maxrss``) besides nodes, seconds and cost.  Exactness shows as "same":
+both versions must expand the same nodes and return the same plan and cost.
+The seconds ratio is base / new (above 1: the new version is faster).
+
+``peak_rss_mib`` and ``time_bytes_mib`` are small helpers for other benches
+(bench/search.py): the process's peak resident memory so far, and the most
+bytes of sample times a search's nodes held at once (``peak_time_bytes``).
+
+A report, not a test: it always exits 0.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import resource
+import subprocess
+import sys
+import tempfile
+from pathlib import Path
+from typing import Optional
+
+from tables import f_num, table  # bench/tables.py
+
+ROOT = Path(__file__).resolve().parent.parent
+
+
+def peak_rss_mib() -> float:
+    """Peak resident memory of this process so far, MiB (Linux: ru_maxrss in KiB)."""
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
+
+
+def time_bytes_mib(result) -> Optional[float]:
+    """The most MiB of sample times the search's nodes held at once."""
+    b = getattr(result, "peak_time_bytes", None)
+    return None if not b else b / 2**20
+
+
+CHILD = r"""
+import importlib.util, json, resource, sys, time
+sys.path.insert(0, sys.argv[1])
+from planner.plan import Instance
+from planner.presets import random_scenario
+from planner.samples import build_world
+from planner.search.stop import MaxRuntime
+kind, n, seed, N, limit, path = sys.argv[2], int(sys.argv[3]), int(sys.argv[4]), int(sys.argv[5]), float(sys.argv[6]), sys.argv[7]
+if path == "-":
+    from planner.search import bnb as mod
+else:
+    spec = importlib.util.spec_from_file_location("planner.search._bnb_base", path)
+    mod = importlib.util.module_from_spec(spec)
+    mod.__package__ = "planner.search"
+    sys.modules[spec.name] = mod
+    spec.loader.exec_module(mod)
+kw = {"window_minutes": (10.0, 25.0)} if kind == "wide" else {}
+sc = random_scenario(n, seed, samples=N, **kw)
+inst = Instance.build(sc, build_world(sc, samples=N))
+rss0 = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+t = time.perf_counter()
+kw = {} if path != "-" or sys.argv[8] == "-" else {"compact_from": int(sys.argv[8])}
+r = mod.BranchAndBound(inst, **kw).solve(stop=MaxRuntime(limit), incumbent_actions=mod.greedy_plan(inst))
+s = time.perf_counter() - t
+print(json.dumps({"nodes": r.nodes, "s": s, "cost": r.best.cost, "status": r.status.value,
+                  "plan": [list(a) for a in r.best.actions],
+                  "rss0": rss0 / 1024, "rss": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024,
+                  "times_mib": getattr(r, "peak_time_bytes", 0) / 2**20}))
+"""
+
+
+def run_child(kind: str, n: int, seed: int, N: int, limit: float, path: str,
+              compact_from: Optional[int] = None) -> dict:
+    out = subprocess.run([sys.executable, "-c", CHILD, str(ROOT), kind, str(n), str(seed), str(N),
+                          str(limit), path, "-" if compact_from is None else str(compact_from)],
+                         capture_output=True, text=True, check=True, cwd=ROOT)
+    return json.loads(out.stdout.strip().splitlines()[-1])
+
+
+def main(argv: Optional[list[str]] = None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    p.add_argument("--quick", action="store_true", help="normal 10 and wide 8, one seed")
+    p.add_argument("--base-rev", default="0efdbf4", help="git revision of the baseline bnb.py")
+    p.add_argument("--rows", default="normal-10,normal-12,wide-10",
+                   help="family-goals, comma separated (default normal-10,normal-12,wide-10)")
+    p.add_argument("--seeds", type=int, default=3)
+    p.add_argument("--samples", type=int, default=1000)
+    p.add_argument("--time-limit", type=float, default=60.0)
+    p.add_argument("--compact-from", type=int, default=None,
+                   help="the new version's compact_from (bytes; default: its COMPACT_FROM)")
+    args = p.parse_args(argv)
+    rows = [r.split("-") for r in ("normal-10,wide-8" if args.quick else args.rows).split(",")]
+    seeds = 1 if args.quick else args.seeds
+    src = subprocess.run(["git", "show", f"{args.base_rev}:planner/search/bnb.py"], cwd=ROOT,
+                         capture_output=True, text=True, check=True).stdout
+    with tempfile.NamedTemporaryFile("w", suffix="_bnb_base.py", delete=False) as f:
+        f.write(src)
+    out = []
+    for kind, n in rows:
+        for seed in range(seeds):
+            name = f"{kind}-{n}-{seed}"
+            print(f"{name} ...", file=sys.stderr, flush=True)
+            base = run_child(kind, int(n), seed, args.samples, args.time_limit, f.name)
+            new = run_child(kind, int(n), seed, args.samples, args.time_limit, "-",
+                            args.compact_from)
+            same = (base["nodes"] == new["nodes"] and base["plan"] == new["plan"]
+                    and base["cost"] == new["cost"])
+            out.append([name, base["status"], new["status"], str(base["nodes"]), str(new["nodes"]),
+                        f_num(base["s"], ".2f"), f_num(new["s"], ".2f"),
+                        f_num(base["s"] / new["s"], ".2f"),
+                        f_num(base["rss"] - base["rss0"], ".0f"), f_num(new["rss"] - new["rss0"], ".0f"),
+                        f_num(new["times_mib"], ".0f"),
+                        "yes" if same else "NO" if base["status"] == new["status"] == "optimal"
+                        else "cut (time limit)"])
+    Path(f.name).unlink()
+    print(f"branch and bound A/B: base {args.base_rev} vs working tree, N = {args.samples}, "
+          f"limit {args.time_limit:g} s, greedy incumbent, each run in its own process"
+          + ("" if args.compact_from is None else f", new compact_from {args.compact_from}"))
+    print()
+    print(table(["row", "base", "new", "base nodes", "new nodes", "base s", "new s", "ratio",
+                 "base +MiB", "new +MiB", "new times MiB", "same"], out, set(range(3, 11))))
+    print()
+    print("+MiB: peak resident memory of the solve above the process's before it "
+          "(ru_maxrss); times MiB: the most the nodes' sample times held at once")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

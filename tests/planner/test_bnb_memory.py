@@ -1,0 +1,140 @@
+"""Cheaper nodes and bounded memory (issue 10, points 3 and 4) change nothing the
+search decides: the same nodes, bounds, dominance, plans and costs as the
+search with float64 times everywhere, recorded before the change; the open
+nodes hold half the bytes; the memory guard stops at its configured limit."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from planner.plan import Instance, evaluate
+from planner.presets import load_preset, random_scenario
+from planner.samples import build_world
+from planner.search import Status, solve
+from planner.search.bnb import COMPACT_FROM, BranchAndBound, _Node, greedy_plan
+from planner.search.stop import MaxNodes
+
+# (family, goals, seed, N, node limit, nodes, dominated, pruned, status, cost,
+#  lower bound, plan): BranchAndBound(inst).solve(incumbent_actions=greedy)
+# at commit 0efdbf4, before this change (float64 times in every node)
+RECORDED = [
+    ('case-loose', None, 0, 200, None, 410, 82, 715, 'optimal', 465.3476831437798, 465.3476831437798,
+     'pi:g3,pi:g2,pl:g2,pl:g3,pi:g4,pi:g5,pl:g4,pl:g5,pi:g6,pl:g6'),
+    ('case-tight', None, 0, 200, None, 125, 29, 223, 'optimal', 676.5582847595424, 676.5582847595424,
+     'pi:g3,pi:g2,pl:g2,pl:g3,pi:g4,pi:g5,pl:g4,pl:g5,pi:g6,pl:g6'),
+    ('random', 8, 0, 200, None, 202, 86, 414, 'optimal', 496.16756826189703, 496.16756826189703,
+     'pi:g4,pi:g8,pl:g4,pi:g5,pl:g8,pl:g5,pi:g6,pl:g6,pi:g7,pi:g2,pl:g2,pl:g7'),
+    ('random', 8, 1, 200, None, 302, 74, 681, 'optimal', 327.7689103967956, 327.7689103967956,
+     'pi:g4,pi:g8,pl:g8,pi:g7,pl:g7,pi:g3,pl:g4,pl:g3,pi:g1,pi:g6,pl:g6,pl:g1'),
+    ('wide', 8, 0, 200, None, 12540, 5644, 22489, 'optimal', 213.18124086713192, 213.18124086713192,
+     'pi:g4,pi:g8,pl:g4,pi:g5,pl:g5,pi:g7,pl:g8,pl:g7,pi:g3,pl:g3,pi:g6,pi:g2,pl:g6,pl:g2'),
+    ('random', 10, 2, 300, 4000, 860, 189, 2250, 'optimal', 1509.1082604829626, 1509.1082604829626,
+     'pi:g1,pi:g5,pl:g1,pi:g9,pl:g5,pl:g9,pi:g10,pi:g4,pl:g10,pl:g4,pi:g6,pi:g8,pl:g6,pl:g8'),
+    ('wide', 10, 1, 300, 4000, 4000, 2343, 4909, 'feasible', 172.39683832019497, 74.91952522340902,
+     'pi:g8,pi:g10,pl:g10,pi:g7,pl:g7,pl:g8,pi:g2,pl:g2,pi:g4,pi:g5,pl:g4,pl:g5,pi:g6,pl:g6,pi:g3,pi:g1,pl:g3,pl:g1,pi:g9,pl:g9'),
+]
+
+
+def _instance(kind, n, seed, N):
+    if n is None:
+        sc = load_preset(kind)
+    elif kind == "wide":
+        sc = random_scenario(n, seed, samples=N, window_minutes=(10.0, 25.0))
+    else:
+        sc = random_scenario(n, seed, samples=N)
+    return Instance.build(sc, build_world(sc, samples=N))
+
+
+def _plan(actions) -> str:
+    return ",".join(f"{k[0:2]}:{g}" for k, g in actions)
+
+
+@pytest.mark.parametrize("compact_from", [0, 2**20, COMPACT_FROM],
+                         ids=["float32-copies", "mixed", "float64"])
+@pytest.mark.parametrize("case", RECORDED, ids=[f"{c[0]}-{c[1]}-{c[2]}" for c in RECORDED])
+def test_nodes_costs_and_plans_are_the_recorded_ones(case, compact_from):
+    kind, n, seed, N, limit, nodes, dominated, pruned, status, cost, lower, plan = case
+    inst = _instance(kind, n, seed, N)
+    bnb = BranchAndBound(inst, compact_from=compact_from)
+    r = bnb.solve(stop=MaxNodes(limit) if limit else None, incumbent_actions=greedy_plan(inst))
+    assert (r.nodes, r.dominated, r.pruned, r.status.value) == (nodes, dominated, pruned, status)
+    assert _plan(r.best.actions) == plan
+    assert r.best.cost == pytest.approx(cost, rel=1e-12, abs=1e-12)
+    assert r.lower_bound == pytest.approx(lower, rel=1e-12, abs=1e-12)
+    # the answer is the exact evaluation of the plan (float64 on every sample)
+    assert r.best.cost == evaluate(inst, r.best.actions).cost
+
+
+def test_open_nodes_hold_float32_times_only():
+    inst = _instance("wide", 10, 1, 300)
+    fast = BranchAndBound(inst)  # below COMPACT_FROM: float64, as before
+    fast.solve(stop=MaxNodes(2000), incumbent_actions=greedy_plan(inst))
+    assert fast.stats_open_bytes == fast.stats_open * 8 * inst.n_samples
+    bnb = BranchAndBound(inst, compact_from=0)
+    r = bnb.solve(stop=MaxNodes(2000), incumbent_actions=greedy_plan(inst))
+    assert bnb.stats_open == fast.stats_open > 100
+    # before: N float64 (8 N bytes) per open node; now N float32
+    assert bnb.stats_open_bytes == bnb.stats_open * 4 * inst.n_samples
+    assert 0 < r.peak_time_bytes < 8 * inst.n_samples * (r.nodes + bnb.stats_open)
+
+
+def _open_child(bnb, inst):
+    """A child of the root stored as the search stores an open node."""
+    t0 = np.full(bnb.N, inst.start_time)
+    root = _Node(inst.start, 0, 0, 0, t0, 0.0, None, None, (), 0.0, 0)
+    g = bnb.allowed[0]
+    st = bnb._step(root.loc, t0, 0, 0, 0, 0.0, (), 0, g)
+    child = _Node(*st[:6], root, st[6], st[7], 0.0, 1)
+    exact = child.t
+    child.t32, child.t = exact.astype(np.float32), None
+    return child, exact
+
+
+def test_dominance_on_float32_copies_decides_as_on_exact_times():
+    inst = _instance("random", 6, 0, 200)
+    bnb = BranchAndBound(inst)
+    child, exact = _open_child(bnb, inst)
+    assert np.array_equal(bnb._exact_t(child), exact)  # bit for bit
+    assert not np.array_equal(child.t32.astype(float), exact)  # the copy is inexact
+    up, down = np.nextafter(exact, np.inf), np.nextafter(exact, -np.inf)
+    assert bnb._leq(exact, child)  # a tie within the float32 rounding: exact answer
+    assert bnb._leq(down, child)
+    assert not bnb._leq(up, child)
+    one_later = down.copy()
+    one_later[7] = up[7]
+    assert not bnb._leq(one_later, child)
+    assert bnb._leq(exact - 1.0, child) and not bnb._leq(exact + 1.0, child)
+
+
+def test_memory_guard_stops_at_the_configured_limit():
+    inst = _instance("wide", 10, 1, 300)
+    limit = 2 * 2**20
+    r = BranchAndBound(inst, max_open_bytes=limit, compact_from=2**20).solve(
+        incumbent_actions=greedy_plan(inst))
+    assert r.stopped_by == "memory"
+    assert r.status == Status.FEASIBLE
+    assert r.best is not None and r.best.feasible and r.gap is not None
+    assert limit < r.peak_time_bytes <= limit + 16 * 2 * inst.n_goals * inst.n_samples * 8
+    full = BranchAndBound(inst).solve(stop=MaxNodes(r.nodes), incumbent_actions=greedy_plan(inst))
+    assert full.stopped_by == "limit" and full.nodes == r.nodes  # stopped where the bytes ran out
+
+
+def test_solve_takes_the_memory_limit():
+    inst = _instance("wide", 8, 0, 200)
+    r = solve(inst, max_open_bytes=2**20)
+    assert r.stopped_by == "memory" and r.status == Status.FEASIBLE
+    assert r.best is not None and r.best.feasible
+    assert r.peak_time_bytes > 2**20
+
+
+def test_the_service_setting_reaches_the_review(tmp_path, monkeypatch):
+    from app.config import Settings
+
+    monkeypatch.setenv("FETCHWISE_SEARCH_MEMORY_BYTES", "123456")
+    assert Settings(data_dir=tmp_path).search_memory_bytes == 123456
+    from planner.review import review
+
+    rv = review(_instance("wide", 8, 0, 200), workers=1, max_open_bytes=2**20,
+                with_sensitivity=False, with_skipped=False)
+    assert rv.result.stopped_by == "memory"
