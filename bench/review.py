@@ -29,7 +29,10 @@ Tables:
   of where the parallel time goes: per-task solve times, pool start-up, task
   imbalance (list scheduling in task order vs longest-first), the solve time
   inside the workers vs alone, and how two plain CPU-bound processes scale
-  on this machine.
+  on this machine;
+* schedules (``--schedule``): one warm parallel sensitivity per 8-goal
+  random row with each task's start and end stamped in the process that
+  ran it, drawn as a text timeline (idle time between tasks, the tail).
 
 A report, not a test: it always exits 0.
 """
@@ -57,7 +60,7 @@ from planner.sensitivity import SensitivityReport, close_pool, relax_tasks, sens
 
 PRESETS = ("case-loose", "case-tight", "case-mixed")
 REVIEW_TARGET_S = 1.5  # full review of each case-study assignment
-SPEEDUP_TARGET = 1.7  # parallel sensitivity on 2 cores, 8 goals
+SPEEDUP_TARGET = 1.8  # parallel sensitivity on 2 cores, 8 goals (issue 10, point 5)
 SPEEDUP_GOALS = 8
 COST_EPS = 1e-9
 
@@ -334,6 +337,74 @@ def diagnose(inst: Instance, args) -> Diagnosis:
     )
 
 
+_TRACE = None  # a fork SimpleQueue while schedule() runs: (pid, goal, start, end) per task
+
+
+def _traced_run(task, inst, *args, **kwargs):
+    t0 = time.perf_counter()
+    r = _ORIG_RUN(task, inst, *args, **kwargs)
+    if _TRACE is not None:
+        _TRACE.put((os.getpid(), task[1], t0, time.perf_counter()))
+    return r
+
+
+_ORIG_RUN = None
+
+
+def schedule(inst: Instance, args) -> str:
+    """One warm parallel sensitivity() with every task's start and end
+    stamped in the process that ran it (planner.sensitivity._run wrapped
+    before the pool forks), drawn as a text timeline: one line per process,
+    a letter per task (its goal's last character), '.' idle; the fastest of
+    ``--repeat`` runs is drawn."""
+    global _TRACE, _ORIG_RUN
+    import planner.sensitivity as sens
+    base = solve(inst)
+    close_pool()
+    _ORIG_RUN = sens._run
+    _TRACE = multiprocessing.get_context("fork").SimpleQueue()
+    sens._run = _traced_run
+    try:
+        sensitivity(inst, base, workers=args.workers)  # the pool is up (warm)
+        while not _TRACE.empty():
+            _TRACE.get()
+        best = None
+        for _ in range(args.repeat):
+            t0 = time.perf_counter()
+            sensitivity(inst, base, workers=args.workers)
+            wall = time.perf_counter() - t0
+            ev = []
+            while not _TRACE.empty():
+                ev.append(_TRACE.get())
+            if best is None or wall < best[0]:
+                best = (wall, t0, ev)
+    finally:
+        sens._run = _ORIG_RUN
+        _TRACE = None
+        close_pool()
+    assert best is not None
+    wall, t0, ev = best
+    width = 100
+    ms = wall * 1000.0 / width
+    me = os.getpid()
+    lines = []
+    for pid in sorted({e[0] for e in ev}, key=lambda p: (p != me, p)):
+        row = ["."] * width
+        mine = sorted((e for e in ev if e[0] == pid), key=lambda e: e[2])
+        for _, g, a, b in mine:
+            for c in range(int((a - t0) * 1000 / ms), min(width, int((b - t0) * 1000 / ms) + 1)):
+                row[c] = str(g)[-1]
+        busy = sum(b - a for _, _, a, b in mine)
+        gaps = [(b2 - a1) * 1000 for (_, _, _, a1), (_, _, b2, _) in zip(mine, mine[1:])]
+        lines.append(f"  {'this' if pid == me else 'pool'} |{''.join(row)}| busy "
+                     f"{busy * 1000:.1f} ms, idle between tasks "
+                     f"{sum(gaps):.1f} ms, last end {(mine[-1][3] - t0) * 1000:.1f} ms")
+    tasks = " ".join(f"{g}:{(a - t0) * 1000:.1f}-{(b - t0) * 1000:.1f}"
+                     for _, g, a, b in sorted(ev, key=lambda e: e[2]))
+    return (f"  wall {wall * 1000:.1f} ms, {ms:.2f} ms per column\n" + "\n".join(lines)
+            + f"\n  tasks (start-end ms): {tasks}")
+
+
 @dataclass
 class MachineCheck:
     one_s: float  # one CPU-bound burn alone
@@ -467,6 +538,9 @@ def parse_args(argv: Optional[list[str]] = None) -> argparse.Namespace:
     p.add_argument("--no-presets", action="store_true", help="skip the case-study rows")
     p.add_argument("--diagnose", choices=("auto", "always", "never"), default="auto",
                    help="speed-up breakdown: when the target is missed (auto), always, never")
+    p.add_argument("--schedule", action="store_true",
+                   help="draw the task schedule of one warm parallel sensitivity per "
+                        f"{SPEEDUP_GOALS}-goal random row (per-task start/end in each process)")
     a = p.parse_args(argv)
     a.size_list = [int(s) for s in a.sizes.split(",") if s.strip()]
     a.sens_list = [int(s) for s in a.sens_sizes.split(",") if s.strip()]
@@ -530,6 +604,11 @@ def main(argv: Optional[list[str]] = None) -> int:
         for r in srows:
             print(f"[diagnose] {r.name} ...", file=sys.stderr, flush=True)
             r.diag = diagnose(insts[r.name][1], args)
+    schedules: list[tuple[str, str]] = []
+    if args.schedule:
+        for r in target_rows:
+            print(f"[schedule] {r.name} ...", file=sys.stderr, flush=True)
+            schedules.append((r.name, schedule(insts[r.name][1], args)))
     machine = machine_check(args.repeat)  # again at the end: the load may have changed
 
     print(f"Fetchwise review benchmark: N = {args.samples} samples; each Instance built once "
@@ -578,6 +657,15 @@ def main(argv: Optional[list[str]] = None) -> int:
               "measured = the speed-up of the table above")
         print()
         print(diag_tables(srows, args.workers))
+    if schedules:
+        print()
+        print(f"Schedules: one warm sensitivity(inst, base, workers={args.workers}), the "
+              "fastest of the repeats; each task stamped where it ran (this = the calling "
+              "process, which solves too; pool = a worker); letter = the task's goal")
+        for name, text in schedules:
+            print()
+            print(name)
+            print(text)
     print()
     for when, m in (("start", machine0), ("end", machine)):
         print(f"Machine check at the {when} (no planner code): one CPU-bound Python loop alone "
