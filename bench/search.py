@@ -34,6 +34,7 @@ from typing import Optional
 
 
 from tables import f_num, table  # bench/tables.py
+from bnb_nodes import peak_rss_mib, time_bytes_mib  # bench/bnb_nodes.py
 from planner.plan import Evaluation, Instance, evaluate
 from planner.presets import load_preset, random_scenario
 from planner.samples import build_world
@@ -328,6 +329,7 @@ class Row:
     family: str = ""  # "normal" or "wide" for random rows
     best_known: Optional[float] = None  # least cost known (bench/best_known.json, this run)
     best_known_src: str = ""
+    times_mib: Optional[float] = None  # most MiB of sample times the B&B's nodes held at once
     trace: list[tuple[float, float]] = field(default_factory=list)  # (s, incumbent cost)
     base: Optional[dict] = None  # the same row with solve(local_search=False)
 
@@ -415,6 +417,7 @@ def run_row(row: Row, scenario, args) -> Row:
         row.base["t_within"] = time_within(row.base["trace"], row.best_known)
     row.nodes, row.bnb_s, row.status = r.nodes, r.elapsed_s, r.status.value
     row.gap, row.first_inc_s, row.bnb_eval = r.gap, r.first_incumbent_s, r.best
+    row.times_mib = time_bytes_mib(r)
     if r.best is not None and not r.best.feasible:
         row.notes.append("B&B plan is NOT feasible: " + "; ".join(r.best.violations))
     if inst.n_goals <= args.exhaustive_upto:
@@ -449,7 +452,7 @@ def fmt_actions(actions) -> str:
 def main_table(rows: list[Row]) -> str:
     headers = ["instance", "goals", "nodes", "B&B s", "status", "gap", "1st inc s",
                "B&B cost", "t 1% s", "vs best", "share of exh.", "OR cost", "cost ratio", "OR s",
-               "time ratio", "OR feasible"]
+               "time ratio", "OR feasible", "times MiB"]
     body = []
     for r in rows:
         share = "-"
@@ -463,9 +466,9 @@ def main_table(rows: list[Row]) -> str:
             f_num(r.gap, ".4f"), f_num(r.first_inc_s, ".5f"), f_num(r.bnb_cost, ".3f"),
             f_num(r.t_within, ".2f"), pct(r.vs_best), share,
             f_num(r.ort_cost, ".3f"), f_num(r.cost_ratio, ".4f"), f_num(ort_s, ".2f"),
-            f_num(tratio, ".3f"), feas,
+            f_num(tratio, ".3f"), feas, f_num(r.times_mib, ".0f"),
         ])
-    return table(headers, body, right={1, 2, 3, 5, 6, 7, 8, 9, 10, 11, 12, 13, 14})
+    return table(headers, body, right={1, 2, 3, 5, 6, 7, 8, 9, 10, 11, 12, 13, 14, 16})
 
 
 def pct(x: Optional[float]) -> str:
@@ -663,7 +666,8 @@ def main(argv: Optional[list[str]] = None) -> int:
         for name, n in notes:
             print(f"  {name}: {n}")
     print()
-    print(f"total wall time {time.perf_counter() - t_all:.1f} s")
+    print(f"total wall time {time.perf_counter() - t_all:.1f} s; peak resident memory "
+          f"{peak_rss_mib():.0f} MiB (whole run; times MiB: per search)")
     return 0
 
 
