@@ -131,10 +131,17 @@ class _Shifted(Callbacks):
     def __init__(self, inner: Callbacks, clock: Clock):
         self.inner, self.clock, self.best = inner, clock, np.inf
         self.nodes = 0  # nodes of the earlier branch and bound runs (reports stay monotone)
+        self.lb = -np.inf
 
     def shift(self, progress: Progress) -> Progress:
+        inc = progress.incumbent
+        if np.isfinite(self.best) and (inc is None or inc > self.best):
+            inc = float(self.best)  # the best plan of any phase so far
+        # a bound proven by an earlier run holds for the whole problem
+        self.lb = max(self.lb, progress.lower_bound)
+        lb = self.lb if inc is None else min(self.lb, inc)
         return replace(progress, elapsed_s=self.clock.elapsed(),
-                       nodes=progress.nodes + self.nodes)
+                       nodes=progress.nodes + self.nodes, incumbent=inc, lower_bound=lb)
 
     def on_progress(self, progress: Progress) -> None:
         self.inner.on_progress(self.shift(progress))
@@ -184,6 +191,9 @@ def _solve_with_local_search(inst: Instance, bnb: BranchAndBound, greedy, seeds,
                        band_limit=div.band_limit, collect_band=collect_band,
                        incumbent_actions=greedy, incumbents=seeds)
     result.nodes += first.nodes
+    if result.best is not None and result.status != Status.OPTIMAL:
+        # the probe's proven bound holds too
+        result.lower_bound = min(max(result.lower_bound, first.lower_bound), result.best.cost)
     result.first_incumbent_s = first.first_incumbent_s
     result.elapsed_s = clock.elapsed()
     return result
@@ -212,7 +222,10 @@ def _run_local_search(inst: Instance, bnb: BranchAndBound, greedy, seeds, time_l
         if callbacks is not None:
             callbacks.on_progress(progress(cost, elapsed))
 
-    return LocalSearch(inst).run([greedy] + list(seeds), time_limit=local_budget(inst, time_limit),
+    # from the greedy plan only: started from the probe's plan (better at
+    # first) the descent ends in a worse basin (normal-20-0: +32 % at 20 s
+    # against +0 % from the greedy plan); the other plans go to the B&B anyway
+    return LocalSearch(inst).run([greedy], time_limit=local_budget(inst, time_limit),
                                  stop=stop, stagnation=local_stagnation(inst),
                                  on_improve=on_improve, on_progress=on_progress, clock=clock)
 
