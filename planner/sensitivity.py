@@ -135,10 +135,13 @@ def _variant(inst: Instance, task: tuple) -> Instance:
 def _run(task: tuple, inst: Instance, time_limit: Optional[float] = None,
          stop: Optional[StoppingCriterion] = None,
          callbacks: Optional[Callbacks] = None) -> SolveResult:
-    """The re-solve of one task, seeded with its known plans."""
+    """The re-solve of one task, seeded with its known plans (the base
+    solve's optimum and band: good incumbents already, so no local search,
+    whose probe-and-restart schedule would make each re-solve that needs
+    more than the probe pay the probe, the local search and a second proof)."""
     seeds = task[3] if len(task) > 3 else ()
     return solve(_variant(inst, task), time_limit=time_limit, stop=stop, callbacks=callbacks,
-                 explain=task[0] == "require", incumbents=seeds)
+                 explain=task[0] == "require", incumbents=seeds, local_search=False)
 
 
 def _drain_in_worker(args: tuple) -> list[tuple[int, SolveResult]]:

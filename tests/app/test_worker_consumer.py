@@ -84,7 +84,7 @@ def test_sigterm_requeues_at_once_and_the_next_worker_plans_it(tmp_path, worker_
     app_db, job_id, r0 = _setup(tmp_path, random_document(**SLOW), workers=2)
     first = worker_processes(app_db.env)
     wait_for(lambda: (app_db.job(job_id).progress or {}).get("phase") in (
-        "sensitivity", "counterfactuals"), 20, what="the job's re-solves")
+        "sensitivity", "counterfactuals"), 60, what="the job's re-solves")
     first.signal(signal.SIGTERM)
     t0 = time.monotonic()
     job = wait_for(lambda: (j := app_db.job(job_id)).status == "queued" and j, 5,
@@ -96,8 +96,10 @@ def test_sigterm_requeues_at_once_and_the_next_worker_plans_it(tmp_path, worker_
     assert _counts(app_db, r0) == (0, 0)
 
     second = worker_processes(app_db.env)
+    # the whole review again (about 7 s alone; the full suite on 2 cores can
+    # triple it): a liveness bound, not a timing
     done = wait_for(lambda: app_db.job(job_id).status in jobs.TERMINAL and app_db.job(job_id),
-                    20, step=0.1, what="the job to finish")
+                    90, step=0.1, what="the job to finish")
     assert done.status == "succeeded", second.log()
     assert done.attempts == 2
     assert _counts(app_db, r0)[0] == 1
