@@ -12,7 +12,9 @@ import atexit
 import multiprocessing
 import os
 import signal
+import threading
 import weakref
+from collections import deque
 from concurrent.futures import Future, ProcessPoolExecutor
 from concurrent.futures import TimeoutError as FutureTimeout
 from concurrent.futures.process import BrokenProcessPool
@@ -33,86 +35,15 @@ REPORT_EVERY_S = 0.25  # progress while waiting for the pool: at least twice a s
 
 _WORKER_WORLD = None  # the world samples, set once per worker process
 _WORKER_CANCEL = None  # the pool's cancel event, set by the parent
-_WORKER_BOARD = None  # the pool's task board (see _Board), shared with the parent
 
 
-def _init_worker(world, cancel, board=None) -> None:
-    global _WORKER_WORLD, _WORKER_CANCEL, _WORKER_BOARD
+def _init_worker(world, cancel) -> None:
+    global _WORKER_WORLD, _WORKER_CANCEL
     # Ctrl-C goes to the whole process group: the parent decides what it
     # means (it cancels through the event); a worker must not die of it
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     _WORKER_WORLD = world
     _WORKER_CANCEL = cancel
-    _WORKER_BOARD = board
-
-
-class _Board:
-    """The tasks of one run_tasks call, claimed in shared memory: every
-    process (the parent and each pool worker) takes the next task the moment
-    it is free, with no message to or from the parent in between (the parent
-    is busy solving, and a done-callback that hands out the next task waits
-    for its GIL).  ``gen`` numbers the calls, so that a worker still busy with
-    a cancelled call's task never claims one of the next call's."""
-
-    GEN, NEXT, COUNT, FINISHED = range(4)
-    LOCK_TIMEOUT_S = 2.0  # the lock is held for microseconds; longer: its holder died
-
-    def __init__(self, ctx) -> None:
-        self.lock = ctx.Lock()
-        self.slots = ctx.RawArray("q", 4)
-        self.stuck = False  # a process was killed holding the lock: the pool must go
-
-    def _acquire(self) -> bool:
-        if not self.stuck and self.lock.acquire(timeout=self.LOCK_TIMEOUT_S):
-            return True
-        self.stuck = True
-        return False
-
-    def start(self, count: int) -> int:
-        if not self._acquire():
-            return -1  # claims nothing: every task runs in the calling process
-        try:
-            self.slots[self.GEN] += 1
-            self.slots[self.NEXT] = 0
-            self.slots[self.COUNT] = count
-            self.slots[self.FINISHED] = 0
-            return self.slots[self.GEN]
-        finally:
-            self.lock.release()
-
-    def claim(self, gen: int) -> Optional[int]:
-        """The position of the next task of call ``gen`` to run, or None."""
-        if not self._acquire():
-            return None
-        try:
-            s = self.slots
-            if s[self.GEN] != gen or s[self.NEXT] >= s[self.COUNT]:
-                return None
-            k = s[self.NEXT]
-            s[self.NEXT] = k + 1
-            return k
-        finally:
-            self.lock.release()
-
-    def finished(self, gen: int) -> None:
-        if self._acquire():
-            try:
-                if self.slots[self.GEN] == gen:
-                    self.slots[self.FINISHED] += 1
-            finally:
-                self.lock.release()
-
-    def close(self, gen: int) -> None:
-        """No more claims in call ``gen``."""
-        if self._acquire():
-            try:
-                if self.slots[self.GEN] == gen:
-                    self.slots[self.COUNT] = 0
-            finally:
-                self.lock.release()
-
-    def done_in_pool(self, gen: int) -> int:
-        return self.slots[self.FINISHED] if self.slots[self.GEN] == gen else 0
 
 
 def _variant(inst: Instance, task: tuple) -> Instance:
@@ -135,34 +66,17 @@ def _variant(inst: Instance, task: tuple) -> Instance:
 def _run(task: tuple, inst: Instance, time_limit: Optional[float] = None,
          stop: Optional[StoppingCriterion] = None,
          callbacks: Optional[Callbacks] = None) -> SolveResult:
-    """The re-solve of one task, seeded with its known plans (the base
-    solve's optimum and band: good incumbents already, so no local search,
-    whose probe-and-restart schedule would make each re-solve that needs
-    more than the probe pay the probe, the local search and a second proof)."""
+    """The re-solve of one task, seeded with its known plans."""
     seeds = task[3] if len(task) > 3 else ()
     return solve(_variant(inst, task), time_limit=time_limit, stop=stop, callbacks=callbacks,
                  explain=task[0] == "require", incumbents=seeds, local_search=False)
 
 
-def _drain_in_worker(args: tuple) -> list[tuple[int, SolveResult]]:
-    """Claim and solve tasks of call ``gen`` until none is left (or a cancel);
-    the results go back in one message at the end, each with its index."""
-    gen, scenario, order, time_limit = args
-    assert _WORKER_WORLD is not None and _WORKER_BOARD is not None
-    cancel = _WORKER_CANCEL
-    stop = Cancelled(cancel.is_set) if cancel is not None else None
-    inst: Optional[Instance] = None
-    out: list[tuple[int, SolveResult]] = []
-    while cancel is None or not cancel.is_set():
-        k = _WORKER_BOARD.claim(gen)
-        if k is None:
-            break
-        i, task = order[k]
-        if inst is None:
-            inst = Instance.build(scenario, _WORKER_WORLD)
-        out.append((i, _run(task, inst, time_limit, stop)))
-        _WORKER_BOARD.finished(gen)
-    return out
+def _run_in_worker(args: tuple) -> SolveResult:
+    scenario, task, time_limit = args
+    assert _WORKER_WORLD is not None
+    stop = Cancelled(_WORKER_CANCEL.is_set) if _WORKER_CANCEL is not None else None
+    return _run(task, Instance.build(scenario, _WORKER_WORLD), time_limit, stop)
 
 
 class _Pool:
@@ -177,7 +91,6 @@ class _Pool:
         self.world_ref = None
         self.workers = 0
         self.cancel = None
-        self.board: Optional[_Board] = None
 
     def get(self, world, workers: int) -> ProcessPoolExecutor:
         if (self.executor is not None and self.workers >= workers
@@ -187,10 +100,9 @@ class _Pool:
         self.close()
         ctx = multiprocessing.get_context("fork")
         self.cancel = ctx.Event()
-        self.board = _Board(ctx)
         self.executor = ProcessPoolExecutor(max_workers=workers, mp_context=ctx,
                                             initializer=_init_worker,
-                                            initargs=(world, self.cancel, self.board))
+                                            initargs=(world, self.cancel))
         self.world_ref = weakref.ref(world)
         self.workers = workers
         return self.executor
@@ -220,13 +132,11 @@ def run_tasks(inst: Instance, tasks: Sequence[tuple], *, workers: Optional[int] 
               clock: Optional[Clock] = None,
               base: Optional[SolveResult] = None) -> list[SolveResult]:
     """Solve each variant, on ``workers`` processes in all (default: the
-    machine's cores): this one and a pool of ``workers - 1``.  The tasks
-    are put in a list, likely longest first, and every process (this one
-    too) claims the next one from a counter in shared memory the moment it
-    is free (see _Board), so no process idles while tasks are left and no
-    process waits for a message to start its next task; each worker sends
-    its results back in one message when the list is empty.  The results
-    come back in the order of ``tasks``, the same as a serial run's.
+    machine's cores): this one and a pool of ``workers - 1``.  Each pool
+    worker gets the next task from the front of the list the moment it
+    finishes one (a done-callback submits it); this process solves from the
+    back in the meantime, so no process idles while tasks are left.  The
+    results come back in the order of ``tasks``.
 
     ``stop`` ends every re-solve, here and in the pool (a cancelled task
     returns its best plan so far, which its seeds guarantee); progress goes
@@ -236,11 +146,12 @@ def run_tasks(inst: Instance, tasks: Sequence[tuple], *, workers: Optional[int] 
         return []
     clock = clock or Clock()
     results: list[Optional[SolveResult]] = [None] * len(tasks)
+    futures: list[tuple[int, Future]] = []
     last = [clock.elapsed()]
-    pool_done = [lambda: 0]  # tasks the pool says it finished, not yet collected here
 
     def done() -> int:  # derived, never counted from two threads
-        return min(len(tasks), sum(r is not None for r in results) + pool_done[0]())
+        return sum(r is not None for r in results) + sum(
+            1 for i, f in futures if results[i] is None and f.done() and not f.exception())
 
     def phase(i: int) -> str:
         return PHASES.get(tasks[i][0], tasks[i][0])
@@ -283,65 +194,74 @@ def run_tasks(inst: Instance, tasks: Sequence[tuple], *, workers: Optional[int] 
 
     ex = _POOL.get(inst.world, total - 1)
     cancel = _POOL.cancel
-    board = _POOL.board
-    assert cancel is not None and board is not None
     cancel.clear()
     # likely longest first: a goal with an early deadline, relaxed or
-    # required, opens more of the search tree than a late one; every process
-    # takes the next task from the front, so the last ones to start are the
-    # short ones and the processes finish close together
+    # required, opens more of the search tree than a late one
     deadline = {g.id: g.t_max for g in inst.scenario.goals}
-    order = [(i, tasks[i]) for i in
-             sorted(range(len(tasks)), key=lambda i: (deadline.get(tasks[i][1], 0.0), i))]
-    gen = board.start(len(order))
-    pool_done[0] = lambda: board.done_in_pool(gen)
-    state = {"broken": False}
-    futures: list[Future] = []
-    current = [order[-1][0]]  # the task whose phase the progress while waiting shows
+    queue = deque(sorted(range(len(tasks)), key=lambda i: (deadline.get(tasks[i][1], 0.0), i)))
+    cond = threading.Condition()
+    state = {"claimed": 0, "broken": False}  # claimed: taken for the pool, not yet submitted
+
+    def feed(_done: Optional[Future] = None) -> None:
+        with cond:
+            if state["broken"] or not queue or cancel.is_set():
+                return
+            i = queue.popleft()
+            state["claimed"] += 1
+        try:
+            f = ex.submit(_run_in_worker, (inst.scenario, tasks[i], time_limit))
+        except (BrokenProcessPool, RuntimeError):
+            with cond:
+                state["broken"] = True
+                queue.appendleft(i)
+                state["claimed"] -= 1
+                cond.notify_all()
+            return
+        with cond:
+            futures.append((i, f))
+            state["claimed"] -= 1
+            cond.notify_all()
+        f.add_done_callback(feed)
 
     finished = False
     try:
         if not stopped():
-            args = (gen, inst.scenario, order, time_limit)
-            try:
-                for _ in range(total - 1):
-                    futures.append(ex.submit(_drain_in_worker, args))
-            except (BrokenProcessPool, RuntimeError):
-                state["broken"] = True
+            for _ in range(total - 1):
+                feed()
         while not stopped():
-            k = board.claim(gen)
-            if k is None:
-                break
-            current[0] = order[k][0]
-            here(current[0])
-        board.close(gen)  # no process claims a task any more: what is left runs here
-        from_pool: dict[int, SolveResult] = {}
-        for f in futures:
+            with cond:
+                if not queue:
+                    break
+                i = queue.pop()
+            here(i)
+        with cond:  # no callback claims a task any more: what is left runs here
+            queue.clear()
+            cond.wait_for(lambda: state["claimed"] == 0)
+            pending = list(futures)
+        for i, f in pending:
             while True:
                 try:
-                    from_pool.update(f.result(timeout=REPORT_EVERY_S))
+                    results[i] = f.result(timeout=REPORT_EVERY_S)
                     break
                 except FutureTimeout:
                     stopped()
                     if clock.elapsed() - last[0] >= REPORT_EVERY_S:
-                        report(current[0])
-                except BrokenProcessPool:  # a worker died (killed, out of memory)
+                        report(i)
+                except BrokenProcessPool:  # a worker died (killed, out of memory): run it here
                     state["broken"] = True
+                    here(i)
                     break
-        pool_done[0] = lambda: 0
-        for i, r in from_pool.items():
-            if results[i] is None:
-                results[i] = r
-        for i in range(len(tasks)):  # what the pool never returned (broken, or cancelled first)
+        for i in range(len(tasks)):  # what the pool never took (broken, or cancelled first)
             if results[i] is None:
                 here(i)  # after a cancel: at once, with its seeded plan
         report(len(tasks) - 1)  # the last word: every task done
         finished = True
     finally:
-        board.close(gen)  # on an error here, no process claims another task
+        with cond:
+            queue.clear()  # on an error here, stop feeding the pool
         if not finished:
             cancel.set()  # the pool's running tasks stop too; the next call clears it
-        if state["broken"] or board.stuck:
+        if state["broken"]:
             _POOL.close()
         elif finished:
             cancel.clear()

@@ -155,7 +155,7 @@ def test_a_dead_worker_costs_no_result(mixed):
 @pytest.mark.parametrize("workers", [2, 3])
 def test_parallel_and_serial_reviews_give_the_same_rows_costs_and_plans(workers):
     """The whole review (relax rows and counterfactuals in one run_tasks
-    call): every process claims tasks from the shared board, and the rows,
+    call): the tasks go out to the pool and the main process, and the rows,
     their costs, statuses and plans are those of the serial run."""
     from planner.review import review
 
@@ -166,22 +166,3 @@ def test_parallel_and_serial_reviews_give_the_same_rows_costs_and_plans(workers)
     assert [r.plan.actions for r in a.sensitivity.rows] == [r.plan.actions for r in b.sensitivity.rows]
     assert [c.to_dict() for c in a.skipped] == [c.to_dict() for c in b.skipped]
     assert a.skipped  # the preset skips a goal: the counterfactuals ran too
-
-
-def test_the_board_hands_each_task_out_once_and_never_to_a_stale_call():
-    import multiprocessing
-
-    from planner.sensitivity import _Board
-
-    board = _Board(multiprocessing.get_context("fork"))
-    old = board.start(3)
-    assert board.claim(old) == 0
-    new = board.start(2)  # the next call: the old one's workers get nothing
-    assert board.claim(old) is None
-    assert [board.claim(new), board.claim(new), board.claim(new)] == [0, 1, None]
-    board.finished(old)  # a stale worker finishing is not counted in the new call
-    board.finished(new)
-    assert board.done_in_pool(new) == 1 and board.done_in_pool(old) == 0
-    again = board.start(2)
-    board.close(again)
-    assert board.claim(again) is None
