@@ -7,7 +7,7 @@ from __future__ import annotations
 
 from contextlib import contextmanager
 from datetime import datetime, timezone
-from typing import Iterator
+from typing import Callable, Iterator
 
 from sqlalchemy import JSON, DateTime, MetaData, create_engine, event
 from sqlalchemy.engine import Engine
@@ -70,6 +70,22 @@ def make_engine(url: str) -> Engine:
 
         return engine
     return create_engine(url, pool_pre_ping=True)
+
+
+def on_commit(db: Session, fn: Callable[[], None]) -> None:
+    """Run ``fn`` once when ``db``'s transaction commits; never when it
+    rolls back first (then the hook is removed)."""
+
+    def _after_commit(_session: Session) -> None:
+        fn()
+
+    event.listen(db, "after_commit", _after_commit, once=True)
+
+    def _after_rollback(_session: Session, _previous_transaction: object) -> None:
+        if event.contains(db, "after_commit", _after_commit):
+            event.remove(db, "after_commit", _after_commit)
+
+    event.listen(db, "after_soft_rollback", _after_rollback, once=True)
 
 
 def make_sessionmaker(engine: Engine) -> sessionmaker[Session]:

@@ -17,6 +17,9 @@ from typing import Annotated, Callable, Iterator, Optional
 
 from fastapi import Depends, Path, Request
 from fastapi.security import HTTPAuthorizationCredentials, HTTPBearer
+import logging
+
+from sqlalchemy.exc import DBAPIError
 from sqlalchemy.orm import Session
 
 from .auth import service as auth_service
@@ -26,6 +29,8 @@ from .errors import Forbidden, NotFound, RateLimited, Unauthorized
 from .jobs.models import Job
 from .sessions.models import PlanningSession
 from .workcells.models import Workcell
+
+log = logging.getLogger("fetchwise.app")
 
 __all__ = ["Principal", "get_db", "get_settings", "SessionDep", "SettingsDep", "require",
            "RateLimiter", "READ", "WRITE_SESSIONS", "OPERATE", "ADMIN", "MES_WRITE"]
@@ -53,10 +58,19 @@ def get_db(request: Request) -> Iterator[Session]:
     try:
         yield db
     except BaseException:
-        db.rollback()
+        _quietly(db.rollback)  # the request's own error is the one to answer
         raise
     finally:
-        db.close()
+        # a connection the database dropped (a restart) fails its ROLLBACK
+        # too; the pool discards it, and the answer has been sent already
+        _quietly(db.close)
+
+
+def _quietly(fn: Callable[[], None]) -> None:
+    try:
+        fn()
+    except DBAPIError:
+        log.warning("the database connection was lost while closing a request's session")
 
 
 SessionDep = Annotated[Session, Depends(get_db)]

@@ -27,11 +27,11 @@ import socket
 from datetime import datetime, timedelta
 from typing import Any, Optional
 
-from sqlalchemy import case, event, exists, func, select, type_coerce, update
+from sqlalchemy import case, exists, func, select, type_coerce, update
 from sqlalchemy.orm import Session
 
 from ..config import Settings
-from ..db import rfc3339, utcnow
+from ..db import on_commit, rfc3339, utcnow
 from ..errors import AppError
 from ..ops import current_request_id
 from ..sessions.models import PlanningSession, ReviewDoc, Revision
@@ -92,20 +92,14 @@ def enqueue_after_commit(db: Session, job_id: int, *, settings: Settings) -> Non
     truth: the reaper's :func:`reap_lost` enqueues the queued job once the
     queue answers again."""
 
-    def _after_commit(_session: Session) -> None:
+    def _enqueue() -> None:
         try:
             enqueue(job_id, settings=settings)
         except Exception:
             log.exception("job %s: committed but not handed to the queue; the reaper "
                           "enqueues it later", job_id)
 
-    event.listen(db, "after_commit", _after_commit, once=True)
-
-    def _after_rollback(_session: Session) -> None:
-        if event.contains(db, "after_commit", _after_commit):
-            event.remove(db, "after_commit", _after_commit)
-
-    event.listen(db, "after_soft_rollback", _after_rollback, once=True)
+    on_commit(db, _enqueue)
 
 
 # ---------------------------------------------------------------------------

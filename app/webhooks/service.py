@@ -33,14 +33,14 @@ from datetime import datetime, timedelta
 from typing import Any, Iterable, Optional
 from urllib.parse import urlsplit
 
-from sqlalchemy import and_, event as sa_event, or_, select, update
+from sqlalchemy import and_, or_, select, update
 from sqlalchemy.exc import IntegrityError
 from sqlalchemy.orm import Session
 
 from ..auth.models import Token
 from ..auth.service import Principal, audit
 from ..config import Settings
-from ..db import rfc3339, utcnow
+from ..db import on_commit, rfc3339, utcnow
 from ..errors import Forbidden, Invalid, NotFound
 from .models import EVENTS, Webhook, WebhookDelivery
 
@@ -291,7 +291,7 @@ def enqueue_after_commit(db: Session, delivery_ids: Iterable[int], *,
     fails is logged: the rows are committed, and the sweep sends them."""
     ids = list(delivery_ids)
 
-    def _after_commit(_session: Session) -> None:
+    def _enqueue() -> None:
         for delivery_id in ids:
             try:
                 enqueue(delivery_id, settings=settings)
@@ -299,13 +299,7 @@ def enqueue_after_commit(db: Session, delivery_ids: Iterable[int], *,
                 log.exception("webhook delivery %s: committed but not handed to the queue; "
                               "the reaper's sweep sends it later", delivery_id)
 
-    sa_event.listen(db, "after_commit", _after_commit, once=True)
-
-    def _after_rollback(_session: Session) -> None:
-        if sa_event.contains(db, "after_commit", _after_commit):
-            sa_event.remove(db, "after_commit", _after_commit)
-
-    sa_event.listen(db, "after_soft_rollback", _after_rollback, once=True)
+    on_commit(db, _enqueue)
 
 
 # ---------------------------------------------------------------------------
