@@ -56,8 +56,8 @@ def solve(problem: Instance | Scenario, *, time_limit: Optional[float] = None,
     ``LOCAL_MIN_GOALS`` goals): the branch and bound runs alone for a probe
     of ``LOCAL_PROBE_S`` (at most a tenth of the time limit); when that does
     not finish it, the iterated local search of ``planner.search.local``
-    runs for :func:`local_budget` seconds from the probe's plan (each
-    improvement goes to the callbacks, phase ``search``, with ``nodes`` 0),
+    runs for :func:`local_budget` seconds from the greedy plan (each
+    improvement goes to the callbacks, phase ``search``, with the probe's node count),
     and the branch and bound starts again for what is left of the limits
     with every plan found offered as an incumbent: the answer is never worse
     than the local search's, and only the branch and bound proves."""
@@ -184,7 +184,7 @@ def _solve_with_local_search(inst: Instance, bnb: BranchAndBound, greedy, seeds,
         seeds = seeds + [[(0 if k == "pick" else 1, index[g]) for k, g in first.best.actions]]
     if cb is not None:
         cb.nodes = first.nodes
-    ls = _run_local_search(inst, bnb, greedy, seeds, time_limit, stop, cb, clock)
+    ls = _run_local_search(inst, bnb, greedy, time_limit, stop, cb, clock)
     if ls.actions is not None:
         seeds = seeds + [ls.actions]
     result = bnb.solve(stop=criteria(nodes_done=first.nodes), callbacks=cb, band=div.band,
@@ -199,7 +199,7 @@ def _solve_with_local_search(inst: Instance, bnb: BranchAndBound, greedy, seeds,
     return result
 
 
-def _run_local_search(inst: Instance, bnb: BranchAndBound, greedy, seeds, time_limit, stop,
+def _run_local_search(inst: Instance, bnb: BranchAndBound, greedy, time_limit, stop,
                       callbacks: Optional[Callbacks], clock: Clock):
     from .local import LocalSearch
 

@@ -206,13 +206,17 @@ def test_solve_with_local_search_is_exact(monkeypatch, seed):
     assert all(x.elapsed_s <= y.elapsed_s + 1e-9 for x, y in zip(seen, seen[1:]))
 
 
-def test_solve_probe_proves_small_instances_without_local_search():
+def test_solve_probe_proves_small_instances_without_local_search(monkeypatch):
+    import planner.search.local as local
+
+    calls = []
+    run = local.LocalSearch.run
+    monkeypatch.setattr(local.LocalSearch, "run",
+                        lambda self, *a, **kw: calls.append(1) or run(self, *a, **kw))
     inst = Instance.build(random_scenario(9, 0, samples=150))
-    seen = []
-    r = solve(inst, callbacks=FunctionCallbacks(seen.append))
+    r = solve(inst)
     assert r.status == Status.OPTIMAL
-    assert not any(p.nodes == 0 and p.open_nodes == 0 and p.incumbent is not None
-                   for p in seen[1:])
+    assert not calls, "the probe proved it: no local search"
 
 
 def test_solve_keeps_the_node_limit_exact(monkeypatch):
@@ -225,16 +229,24 @@ def test_solve_keeps_the_node_limit_exact(monkeypatch):
     assert r.best is not None and r.best.feasible
 
 
-def test_solve_answer_is_at_least_as_good_as_local_search_at_a_cap():
+def test_solve_answer_is_at_least_as_good_as_local_search_at_a_cap(monkeypatch):
+    import planner.search.local as local
+
     inst = Instance.build(random_scenario(15, 1, samples=200, window_minutes=(10.0, 25.0)))
     found = []
+    run = local.LocalSearch.run
 
-    class Rec(Callbacks):
-        def on_incumbent(self, cost, progress):
-            if progress.nodes == 0:
-                found.append(cost)
+    def recorded(self, *args, **kwargs):
+        # the local search's own result (its progress reports carry the
+        # probe's node count, so they cannot be told apart from the B&B's)
+        res = run(self, *args, **kwargs)
+        if res.actions is not None:
+            found.append(res.cost)
+        return res
 
-    r = solve(inst, local_search=True, time_limit=3.0, callbacks=Rec())
+    monkeypatch.setattr(local.LocalSearch, "run", recorded)
+    monkeypatch.setattr(__import__("planner.search", fromlist=["x"]), "LOCAL_PROBE_S", 1e-6)
+    r = solve(inst, local_search=True, time_limit=3.0)
     assert found, "the local search reported no plan"
     assert r.best is not None and r.best.feasible
     assert r.best.cost <= min(found) + 1e-9 * min(found)
