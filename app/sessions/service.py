@@ -480,10 +480,11 @@ def overview(*, db: Session, status: Optional[str] = None, limit: int = 50,
     ids = [s["id"] for s in page["items"]]
     if not ids:
         return page
-    current = {(s["id"], s["current_revision"]) for s in page["items"]}
+    # only each session's current revision (not every revision's scenario)
     revs = {(r.session_id, r.number): r for r in db.scalars(
-        select(Revision).where(Revision.session_id.in_(ids))) if (r.session_id, r.number)
-        in current}
+        select(Revision).join(PlanningSession, (PlanningSession.id == Revision.session_id)
+                              & (PlanningSession.current_revision == Revision.number))
+        .where(Revision.session_id.in_(ids)))}
     rev_ids = [r.id for r in revs.values()]
     plan1 = {p.revision_id: p for p in db.scalars(
         select(PlanRow).where(PlanRow.revision_id.in_(rev_ids), PlanRow.k == 1))}

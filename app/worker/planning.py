@@ -238,14 +238,14 @@ def _plan(factory: sessionmaker[Session], job_id: int, attempt: int, settings: S
             db.rollback()
             return "lost"
         if rv.best is None and cancelled:
-            _session_status(db, sess_id=job_session(db, job_id), number=rev_number,
+            jobs.set_session_status(db, session_id=job_session(db, job_id), revision=rev_number,
                             status="failed")
             return "cancelled"
         doc, plans, sens = convert.review_rows(rv, inst, revision_id=rev_id,
                                                revision_number=rev_number, planned_at=planned_at,
                                                scenario_hash=rev_hash)
         _replace_rows(db, rev_id, doc, plans, sens)
-        _session_status(db, sess_id=job_session(db, job_id), number=rev_number,
+        jobs.set_session_status(db, session_id=job_session(db, job_id), revision=rev_number,
                         status=convert.session_status_for(doc.status, rv.best is not None))
     return status
 
@@ -281,7 +281,7 @@ def _reuse(db: Session, job_id: int, attempt: int, rev: Revision, sess: Planning
         new = convert.copy_rows(doc, list(plans), list(sens), revision_id=rev.id,
                                 revision_number=rev.number)
         _replace_rows(db, rev.id, *new)
-    _session_status(db, sess_id=sess.id, number=rev.number,
+    jobs.set_session_status(db, session_id=sess.id, revision=rev.number,
                     status=convert.session_status_for(doc.status, bool(doc.document.get("best"))))
     return True
 
@@ -297,12 +297,6 @@ def _replace_rows(db: Session, revision_id: int, doc: ReviewDoc, plans: list[Pla
     db.flush()
 
 
-def _session_status(db: Session, *, sess_id: int, number: int, status: str) -> None:
-    """The session's status after its current revision was planned (never
-    over an approval, never for a revision that is no longer current)."""
-    jobs.set_session_status(db, session_id=sess_id, revision=number, status=status)
-
-
 def _fail(factory: sessionmaker[Session], job_id: int, attempt: int, error: str,
           settings: Optional[Settings] = None) -> None:
     try:
@@ -310,7 +304,7 @@ def _fail(factory: sessionmaker[Session], job_id: int, attempt: int, error: str,
             if jobs.finish(db=db, job_id=job_id, attempt=attempt, status="failed",
                            error=error[:4000], settings=settings):
                 job = db.get(Job, job_id)
-                _session_status(db, sess_id=job.session_id, number=job.revision,
+                jobs.set_session_status(db, session_id=job.session_id, revision=job.revision,
                                 status="failed")
     except IntegrityError:  # pragma: no cover
         log.exception("job %s: could not store its failure", job_id)

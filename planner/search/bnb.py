@@ -360,7 +360,6 @@ class BranchAndBound:
         def settle(node: _Node) -> None:
             """The node is no longer open; its parent keeps exact times only
             while some child is open."""
-            nonlocal held
             if node.settled:
                 return
             node.settled = True

@@ -193,7 +193,7 @@ class LocalSearch:
             if c is not None and c < best_cost - 1e-12:
                 best_seq, best_cost = seq, c
         if best_seq is None:
-            best_seq, best_cost = self._repair(list(initial[0]) if initial else [])
+            best_seq, best_cost = self._repair()
         if best_seq is None:
             res.elapsed_s = clock.elapsed() - t_start
             res.stopped_by = "infeasible start"
@@ -260,7 +260,7 @@ class LocalSearch:
                 nodes=0, elapsed_s=el, incumbent=inc, lower_bound=0.0, open_nodes=0)):
             raise _Stopped("stop")
 
-    def _repair(self, seq: list[Coded]) -> tuple[Optional[list[Coded]], float]:
+    def _repair(self) -> tuple[Optional[list[Coded]], float]:
         """A feasible plan when no start is: the required goals (must-attempt
         and payload) inserted one by one, each at its cheapest feasible
         position, in every order of them (up to 120 orders)."""
