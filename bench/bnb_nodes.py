@@ -10,7 +10,9 @@ and the one at ``--base-rev``) solve the same instance (same seed, N = 1000
 samples) with the greedy incumbent, each in a fresh child process, the two
 alternating, so that each reports its own peak resident memory
 (``ru_maxrss``) besides nodes, seconds and cost.  Exactness shows as "same":
-both versions must expand the same nodes and return the same plan and cost.
+both versions must expand the same nodes and return the same plan and cost
+("same cost": both proven, the same optimal cost, other nodes; what a change
+of the bound gives).
 The seconds ratio is base / new (above 1: the new version is faster).
 
 ``peak_rss_mib`` and ``time_bytes_mib`` are small helpers for other benches
@@ -112,15 +114,16 @@ def main(argv: Optional[list[str]] = None) -> int:
             base = run_child(kind, int(n), seed, args.samples, args.time_limit, f.name)
             new = run_child(kind, int(n), seed, args.samples, args.time_limit, "-",
                             args.compact_from)
-            same = (base["nodes"] == new["nodes"] and base["plan"] == new["plan"]
-                    and base["cost"] == new["cost"])
+            same_cost = abs(base["cost"] - new["cost"]) <= 1e-9 * max(1.0, base["cost"])
+            same = base["nodes"] == new["nodes"] and base["plan"] == new["plan"] and same_cost
             out.append([name, base["status"], new["status"], str(base["nodes"]), str(new["nodes"]),
                         f_num(base["s"], ".2f"), f_num(new["s"], ".2f"),
                         f_num(base["s"] / new["s"], ".2f"),
                         f_num(base["rss"] - base["rss0"], ".0f"), f_num(new["rss"] - new["rss0"], ".0f"),
                         f_num(new["times_mib"], ".0f"),
-                        "yes" if same else "NO" if base["status"] == new["status"] == "optimal"
-                        else "cut (time limit)"])
+                        "yes" if same else "cut (time limit)"
+                        if not base["status"] == new["status"] == "optimal"
+                        else "same cost" if same_cost else "NO"])
     Path(f.name).unlink()
     print(f"branch and bound A/B: base {args.base_rev} vs working tree, N = {args.samples}, "
           f"limit {args.time_limit:g} s, greedy incumbent, each run in its own process"

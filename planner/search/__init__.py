@@ -111,106 +111,60 @@ def local_stagnation(inst: Instance) -> int:
 LOCAL_PROBE_S = 1.0  # the branch and bound alone first, for at most this long
 
 
-class _Probe:
-    """A time limit that remembers whether it stopped the search."""
+class _Once(Callbacks):
+    """Forwards the reports of the branch and bound and of the local search
+    run in its interlude: incumbents only when they improve on those already
+    reported (a local-search plan comes back from the search when offered)."""
 
-    def __init__(self, seconds: float):
-        self.seconds = seconds
-        self.fired = False
-
-    def __call__(self, progress: Progress) -> bool:
-        if progress.elapsed_s >= self.seconds:
-            self.fired = True
-        return self.fired
-
-
-class _Shifted(Callbacks):
-    """Forwards a later phase's reports with the elapsed time of the whole
-    solve, and only incumbents that improve on those already reported."""
-
-    def __init__(self, inner: Callbacks, clock: Clock):
-        self.inner, self.clock, self.best = inner, clock, np.inf
-        self.nodes = 0  # nodes of the earlier branch and bound runs (reports stay monotone)
-        self.lb = -np.inf
-
-    def shift(self, progress: Progress) -> Progress:
-        inc = progress.incumbent
-        if np.isfinite(self.best) and (inc is None or inc > self.best):
-            inc = float(self.best)  # the best plan of any phase so far
-        # a bound proven by an earlier run holds for the whole problem
-        self.lb = max(self.lb, progress.lower_bound)
-        lb = self.lb if inc is None else min(self.lb, inc)
-        return replace(progress, elapsed_s=self.clock.elapsed(),
-                       nodes=progress.nodes + self.nodes, incumbent=inc, lower_bound=lb)
+    def __init__(self, inner: Callbacks):
+        self.inner, self.best = inner, np.inf
 
     def on_progress(self, progress: Progress) -> None:
-        self.inner.on_progress(self.shift(progress))
+        self.inner.on_progress(progress)
 
     def on_incumbent(self, cost: float, progress: Progress) -> None:
         if cost < self.best - 1e-12:
             self.best = cost
-            self.inner.on_incumbent(cost, self.shift(progress))
+            self.inner.on_incumbent(cost, progress)
 
 
 def _solve_with_local_search(inst: Instance, bnb: BranchAndBound, greedy, seeds, time_limit,
                              node_limit, stop, callbacks, collect_band, clock) -> SolveResult:
-    """The branch and bound alone for a short probe (most instances of up to
-    a dozen goals are proven in it); if it is not done, the local search for
-    ``local_budget`` seconds from the probe's plan, then the branch and bound
-    again for what is left of the limits, with every plan found offered as
-    an incumbent."""
+    """The branch and bound, with the local search in an interlude after a
+    short probe (most instances of up to a dozen goals are proven in it): the
+    local search runs ``local_budget`` seconds from the greedy plan, every
+    plan it finds is offered to the branch and bound as an incumbent, and
+    the branch and bound goes on with its open list (nothing is searched
+    twice)."""
     div = inst.scenario.diversity
-    cb = _Shifted(callbacks, clock) if callbacks is not None else None
+    cb = _Once(callbacks) if callbacks is not None else None
+    probe = LOCAL_PROBE_S if time_limit is None else min(LOCAL_PROBE_S, LOCAL_SHARE * time_limit)
+    crit = [c for c in (stop, MaxRuntime(time_limit) if time_limit is not None else None,
+                        MaxNodes(node_limit) if node_limit is not None else None) if c is not None]
+    criterion = None if not crit else (crit[0] if len(crit) == 1 else AnyOf(*crit))
 
-    def criteria(extra=None, nodes_done: int = 0):
-        left = None if time_limit is None else max(1e-3, time_limit - clock.elapsed())
-        # flat, so that the branch and bound sees a Cancelled among them
-        crit = list(stop.criteria) if isinstance(stop, AnyOf) else [stop]
-        crit = [c for c in crit + [MaxRuntime(left) if left is not None else None,
-                                   MaxNodes(max(1, node_limit - nodes_done))
-                                   if node_limit is not None else None, extra]
-                if c is not None]
-        return crit[0] if len(crit) == 1 else AnyOf(*crit)
+    def interlude(at: Progress) -> list:
+        ls = _run_local_search(inst, greedy, time_limit, stop, cb, clock, at)
+        return [] if ls.actions is None else [ls.actions]
 
-    probe = _Probe(LOCAL_PROBE_S if time_limit is None
-                   else min(LOCAL_PROBE_S, LOCAL_SHARE * time_limit))
-    first = bnb.solve(stop=criteria(probe), callbacks=cb, band=div.band,
-                      band_limit=div.band_limit, collect_band=collect_band,
-                      incumbent_actions=greedy, incumbents=seeds)
-    if first.stopped_by != "limit" or not probe.fired:
-        return first  # proven, cancelled, out of memory or at the caller's own limit
-    if first.best is not None:
-        index = {gid: k for k, gid in enumerate(inst.goal_ids)}
-        seeds = seeds + [[(0 if k == "pick" else 1, index[g]) for k, g in first.best.actions]]
-    if cb is not None:
-        cb.nodes = first.nodes
-    ls = _run_local_search(inst, bnb, greedy, time_limit, stop, cb, clock)
-    if ls.actions is not None:
-        seeds = seeds + [ls.actions]
-    result = bnb.solve(stop=criteria(nodes_done=first.nodes), callbacks=cb, band=div.band,
-                       band_limit=div.band_limit, collect_band=collect_band,
-                       incumbent_actions=greedy, incumbents=seeds)
-    result.nodes += first.nodes
-    if result.best is not None and result.status != Status.OPTIMAL:
-        # the probe's proven bound holds too
-        result.lower_bound = min(max(result.lower_bound, first.lower_bound), result.best.cost)
-    result.first_incumbent_s = first.first_incumbent_s
+    result = bnb.solve(stop=criterion, callbacks=cb, band=div.band, band_limit=div.band_limit,
+                       collect_band=collect_band, incumbent_actions=greedy, incumbents=seeds,
+                       interlude=(probe, interlude))
     result.elapsed_s = clock.elapsed()
     return result
 
 
-def _run_local_search(inst: Instance, bnb: BranchAndBound, greedy, time_limit, stop,
-                      callbacks: Optional[Callbacks], clock: Clock):
+def _run_local_search(inst: Instance, greedy, time_limit, stop, callbacks: Optional[Callbacks],
+                      clock: Clock, at: Progress):
+    """The local search of the interlude; its reports carry the branch and
+    bound's node count and bound at the interlude (``at``)."""
     from .local import LocalSearch
 
-    picked0 = sum(1 << g for g in range(inst.n_goals) if inst.in_payload[g])
-    root = bnb.bound(inst.start, np.full(inst.n_samples, inst.start_time), picked0, 0, 0.0)
-    lb = 0.0 if root is None else float(root)
-
     def progress(cost: Optional[float], elapsed: float) -> Progress:
-        return Progress(nodes=0, elapsed_s=elapsed, incumbent=cost,
-                        lower_bound=lb if cost is None else min(lb, cost), open_nodes=0,
-                        phase="search")
+        if at.incumbent is not None and (cost is None or cost > at.incumbent):
+            cost = at.incumbent
+        return replace(at, elapsed_s=clock.elapsed(), incumbent=cost,
+                       lower_bound=at.lower_bound if cost is None else min(at.lower_bound, cost))
 
     def on_improve(cost: float, actions, elapsed: float) -> None:
         if callbacks is not None:
@@ -224,7 +178,7 @@ def _run_local_search(inst: Instance, bnb: BranchAndBound, greedy, time_limit, s
 
     # from the greedy plan only: started from the probe's plan (better at
     # first) the descent ends in a worse basin (normal-20-0: +32 % at 20 s
-    # against +0 % from the greedy plan); the other plans go to the B&B anyway
+    # against +0 % from the greedy plan); the probe's plan stays the B&B's
     return LocalSearch(inst).run([greedy], time_limit=local_budget(inst, time_limit),
                                  stop=stop, stagnation=local_stagnation(inst),
                                  on_improve=on_improve, on_progress=on_progress, clock=clock)

@@ -24,11 +24,12 @@ from __future__ import annotations
 
 import heapq
 from dataclasses import dataclass
-from typing import Optional, Sequence
+from typing import Callable, Optional, Sequence
 
 import numpy as np
 
 from ..plan import EPS, Evaluation, Instance, evaluate
+from . import dpbound
 from .stop import (
     AnyOf,
     Callbacks,
@@ -46,6 +47,8 @@ STOP_EVERY = 16  # expansions between two looks at the stopping criteria
 DIVE_EVERY = 200  # best-first expansions between two dives for incumbents
 DOMINANCE_LIST = 24  # entries kept per dominance key (more: no check; still exact)
 MAX_OPEN_BYTES = 6 * 2**30  # nodes' time vectors: stop (with the gap) beyond this
+DP_SHARE = 0.5  # the DP bound is kept when its root value is this share of the incumbent
+DP_AFTER_S = 0.3  # a search still running after this long builds the DP bound (if it fits)
 COMPACT_FROM = 256 * 2**20  # beyond this many bytes of times, open nodes keep float32 copies
 _F32_UP = np.float32(np.inf)
 _F32_DOWN = np.float32(-np.inf)
@@ -178,6 +181,12 @@ class BranchAndBound:
         self.base = float(inst.skip_cost[skip].sum())  # must-skip goals always cost this
         self.allowed = [g for g in range(G) if not skip[g]]
         self.dist = dist
+        self._shares_init(act_items, act_dests)
+        # the dynamic-programming bound (dpbound.py): built by a search still
+        # running after dp_after_s, kept when it is above this bound at the root
+        self.dp = None
+        self.use_dp = True
+        self.dp_after_s = DP_AFTER_S
         self.inv_n = 1.0 / self.N
         # the bound's comparison goes into this buffer and is summed as uint8
         # (counts are exact integers, so P is the same as a float sum's)
@@ -186,6 +195,63 @@ class BranchAndBound:
         self.stats_dominated = 0
         self.stats_pruned = 0
         self.stats_open = self.stats_open_bytes = 0
+
+    def _shares_init(self, act_items, act_dests) -> None:
+        """Tables of the shared-location distance bound (see ``shares``).
+
+        Where several goals have an action at the same location, the bound
+        above gives each of them no distance (one of the others may come just
+        before it).  But a location with open actions that is not where the
+        robot stands must be driven into at least once, on a leg at least as
+        long as its nearest other location with open actions, and that leg
+        belongs to one of those actions, whose goal drives at no less than
+        the least robot weight among them.  Dividing that least cost by the
+        number k of open actions there gives each a share that no set of
+        them can sum past.  An action's distance bound is the larger of the
+        two; this stays admissible location by location: at a location of
+        two or more goals the own bound is 0, and at a location of one
+        action both bound the same leg."""
+        G = self.G
+        dist = self.dist
+        locs = sorted({l for _, l in act_items} | {l for _, l in act_dests})
+        item = {l: sum(1 << g for g, x in act_items if x == l) for l in locs}
+        dest = {l: sum(1 << g for g, x in act_dests if x == l) for l in locs}
+        # per location: (l, item mask, dest mask, least robot weight, other
+        # locations nearest first as (distance into l, location))
+        self.sh_table = [(l, item[l], dest[l],
+                          min(self.rw[g] for g in range(G) if (item[l] | dest[l]) >> g & 1),
+                          sorted((float(dist[x, l]), x) for x in locs if x != l)) for l in locs]
+        self.sh_m = dist.shape[0]
+        self.sh_dist = dist.tolist()
+        self.item_at = [int(x) for x in self.inst.item_loc]
+        self.dest_at = [int(x) for x in self.inst.dest]
+        self.use_shares = any((item[l] | dest[l]).bit_count() > 1 for l in locs)
+
+    def shares(self, loc: int, picked: int, placed: int) -> list[float]:
+        """Each open action's share of the least cost of driving into its
+        location (0 where the robot stands), by location."""
+        nopick, noplace = ~picked, ~placed
+        k = [0] * self.sh_m
+        open_ = []
+        for row in self.sh_table:
+            n = (row[1] & nopick).bit_count() + (row[2] & noplace).bit_count()
+            if n:
+                k[row[0]] = n
+                open_.append(row)
+        out = [0.0] * self.sh_m
+        into = self.sh_dist[loc]
+        for l, _, _, w, near in open_:
+            if l == loc:
+                continue
+            d = into[l]
+            for dl, x in near:
+                if dl >= d:
+                    break
+                if k[x]:
+                    d = dl
+                    break
+            out[l] = w * d / k[l]
+        return out
 
     # ------------------------------------------------------------------
     def bound(self, loc: int, t: np.ndarray, picked: int, placed: int, accrued: float) -> Optional[float]:
@@ -198,6 +264,9 @@ class BranchAndBound:
         G = self.G
         lb = accrued + self.base
         skipc, rw, ms, must = self.skipc, self.rw, self.ms, self.must
+        if self.use_shares:
+            sh = self.shares(loc, picked, placed)
+            il, de = self.item_at, self.dest_at
         for g in self.allowed:
             if (picked >> g) & 1:
                 if (placed >> g) & 1:
@@ -205,7 +274,10 @@ class BranchAndBound:
                 p = P[g]
                 if p < ms[g]:
                     return None
-                lb += skipc[g] * (1.0 - p) + rw[g] * self.place_lb_carried[g][loc]
+                d = rw[g] * self.place_lb_carried[g][loc]
+                if self.use_shares:
+                    d = max(d, sh[de[g]])
+                lb += skipc[g] * (1.0 - p) + d
             else:
                 p = P[G + g]
                 if p < ms[g]:
@@ -213,8 +285,19 @@ class BranchAndBound:
                         return None
                     lb += skipc[g]
                     continue
-                att = skipc[g] * (1.0 - p) + rw[g] * (self.pick_lb[g][loc] + self.place_lb_open[g])
+                if self.use_shares:
+                    d = max(rw[g] * self.pick_lb[g][loc], sh[il[g]]) \
+                        + max(rw[g] * self.place_lb_open[g], sh[de[g]])
+                else:
+                    d = rw[g] * (self.pick_lb[g][loc] + self.place_lb_open[g])
+                att = skipc[g] * (1.0 - p) + d
                 lb += att if must[g] or att < skipc[g] else skipc[g]
+        if self.dp is not None:
+            v = self.dp.value(loc, picked, placed, accrued)
+            if v == np.inf:
+                return None
+            if v > lb:
+                return v
         return lb
 
     def complete_cost(self, node: _Node) -> Optional[float]:
@@ -233,10 +316,17 @@ class BranchAndBound:
               band: float = 0.0, band_limit: int = 1,
               collect_band: bool = False,
               incumbent_actions: Optional[list[tuple[int, int]]] = None,
-              incumbents: Sequence[Sequence[tuple[int, int]]] = ()) -> SolveResult:
+              incumbents: Sequence[Sequence[tuple[int, int]]] = (),
+              interlude: Optional[tuple[float, Callable[[Progress], Sequence]]] = None
+              ) -> SolveResult:
         """Best first from the root; ``incumbent_actions`` and ``incumbents``
         are plans (coded actions) offered before the first expansion, e.g. a
-        greedy plan or plans known to be feasible (an invalid one is ignored)."""
+        greedy plan or plans known to be feasible (an invalid one is ignored).
+
+        ``interlude`` (seconds, fn): once the search has run that long and is
+        not done, ``fn(progress)`` is called once (e.g. a local search) and
+        every plan it returns is offered as an incumbent; the search then goes
+        on with its open list as it was (no restart)."""
         inst = self.inst
         clock = Clock()
         cb = callbacks or Callbacks()
@@ -244,6 +334,13 @@ class BranchAndBound:
         cap = inst.capacity
         bandrec = _Band(band, band_limit) if collect_band else None
         self.stats_dominated = self.stats_pruned = 0
+        self.dp = None
+        dp_pending = self.use_dp and dpbound.DPBound.fits(inst)
+        dp_from = None  # heap entries pushed before the DP bound have only the plain bound
+        # the table is built once the search has run a while: at least
+        # dp_after_s, and twice its estimated build time
+        dp_at = max(self.dp_after_s, 2.0 * dpbound.build_seconds(inst)) if dp_pending else 0.0
+        self.stats_dp = None
 
         picked0 = 0
         for g in range(G):
@@ -474,6 +571,15 @@ class BranchAndBound:
         next_check = 0
         while open_heap or diving is not None:
             el = clock.elapsed()
+            if dp_pending and el >= dp_at:
+                dp_pending = False
+                if self._build_dp(root_bound, picked0, best_cost):
+                    dp_from = counter + 1
+            if interlude is not None and el >= interlude[0] and nodes >= next_check:
+                fn, interlude = interlude[1], None
+                for seed in fn(progress()):
+                    self._seed(seed, offer)
+                el = clock.elapsed()
             if stop is not None and (nodes >= next_check or nodes >= node_cap):
                 next_check = nodes + STOP_EVERY
                 pr = progress()
@@ -497,13 +603,25 @@ class BranchAndBound:
                     settle(node)
                     continue
             else:
-                b, _, _, node = heapq.heappop(open_heap)
+                b, _, k, node = heapq.heappop(open_heap)
                 if node.dead or node.expanded:
                     continue
                 if b > threshold():
                     self.stats_pruned += 1
                     settle(node)
                     continue
+                if dp_from is not None and k < dp_from and self.dp is not None:
+                    # made before the DP bound: bound it again, back in line
+                    v = self.dp.value(node.loc, node.picked, node.placed, node.accrued)
+                    if v > threshold():
+                        self.stats_pruned += 1
+                        settle(node)
+                        continue
+                    if v > b:
+                        node.bound = v
+                        counter += 1
+                        heapq.heappush(open_heap, (v, -node.depth, counter, node))
+                        continue
             nodes += 1
             kids = expand(node)
             if kids and (node.dive or nodes >= next_dive):
@@ -556,6 +674,21 @@ class BranchAndBound:
             dominated=self.stats_dominated, pruned=self.stats_pruned,
             peak_time_bytes=peak,
         )
+
+    def _build_dp(self, root_bound: Optional[float], picked0: int, incumbent: float) -> bool:
+        """Build the DP bound; keep it where robot driving dominates: its root
+        value at least DP_SHARE of the incumbent's cost (measured on both
+        families, bench/bnb_nodes.py: elsewhere the plain bound, which knows
+        each node's times, prunes the same nodes and the table only costs)."""
+        clock = Clock()
+        dp = dpbound.DPBound(self.inst, self.Q)
+        root_dp = dp.value(self.inst.start, picked0, 0, 0.0)
+        keep = bool(root_bound is not None and root_dp > root_bound + 1e-9
+                    and (not np.isfinite(incumbent) or root_dp >= DP_SHARE * incumbent))
+        self.stats_dp = {"build_s": clock.elapsed(), "root_plain": root_bound,
+                         "root_dp": root_dp, "used": keep}
+        self.dp = dp if keep else None
+        return keep
 
     def _exact_t(self, node: _Node) -> np.ndarray:
         """The node's exact times: its own, or its parent's (an expanded node,

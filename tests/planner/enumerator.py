@@ -177,3 +177,57 @@ def run_plan(scenario: Scenario, world, actions) -> Run:
                 and all(success[g] >= R.min_success[g] - MIN_TOL for g in order))
     return Run([R.ids[g] for g in order], [R.ids[g] for g in range(G) if not placed[g]],
                {R.ids[g]: success[g] for g in range(G)}, human, robot, feasible)
+
+
+@dataclass
+class Subtree:
+    """A node of the enumeration tree and the cheapest feasible complete plan
+    at or below it (inf: none)."""
+
+    loc: int
+    t: np.ndarray
+    picked: int  # bit g: goal g is picked (payload items count as picked)
+    placed: int
+    accrued: float  # human cost of the placed goals plus the robot legs so far
+    best: float
+
+
+def subtree_optima(scenario: Scenario, world) -> list[Subtree]:
+    """Every node of the enumeration tree (as in :func:`enumerate_plans`) with
+    the true optimum of its sub-problem: what a lower bound at that node may
+    never exceed."""
+    R = Rules(scenario, world)
+    G = len(R.goals)
+    out: list[Subtree] = []
+
+    def bits(flags) -> int:
+        return sum(1 << g for g in range(G) if flags[g])
+
+    def visit(l, t, picked, placed, human, robot) -> float:
+        load = sum(1 for g in range(G) if picked[g] and not placed[g])
+        best = np.inf
+        if load == 0 and all(placed[g] or not R.must[g] for g in range(G)):
+            best = robot + human + sum(R.skip_cost[g] for g in range(G) if not placed[g])
+        for g in range(G):
+            if R.skip[g]:
+                continue
+            if picked[g] and not placed[g]:
+                there, tn = R.place(l, t, g)
+                P = R.success(tn, g)
+                if P < R.min_success[g] - MIN_TOL:
+                    continue
+                placed2 = list(placed)
+                placed2[g] = True
+                best = min(best, visit(there, tn, picked, placed2, human + R.skip_cost[g] * (1 - P),
+                                       robot + R.metre_cost[g] * R.dist[l, there]))
+            elif not picked[g] and load < R.capacity:
+                there, tn = R.pick(l, t, g)
+                picked2 = list(picked)
+                picked2[g] = True
+                best = min(best, visit(there, tn, picked2, placed, human,
+                                       robot + R.metre_cost[g] * R.dist[l, there]))
+        out.append(Subtree(l, t, bits(picked), bits(placed), human + robot, best))
+        return best
+
+    visit(R.start, np.full(R.N, R.start_time), list(R.in_payload), [False] * G, 0.0, 0.0)
+    return out

@@ -57,6 +57,9 @@ def test_nodes_costs_and_plans_are_the_recorded_ones(case, compact_from):
     kind, n, seed, N, limit, nodes, dominated, pruned, status, cost, lower, plan = case
     inst = _instance(kind, n, seed, N)
     bnb = BranchAndBound(inst, compact_from=compact_from)
+    # the bound of the recording (the shared-location shares and the DP
+    # table came later; they are compared across layouts below)
+    bnb.use_shares = bnb.use_dp = False
     r = bnb.solve(stop=MaxNodes(limit) if limit else None, incumbent_actions=greedy_plan(inst))
     assert (r.nodes, r.dominated, r.pruned, r.status.value) == (nodes, dominated, pruned, status)
     assert _plan(r.best.actions) == plan
@@ -64,6 +67,21 @@ def test_nodes_costs_and_plans_are_the_recorded_ones(case, compact_from):
     assert r.lower_bound == pytest.approx(lower, rel=1e-12, abs=1e-12)
     # the answer is the exact evaluation of the plan (float64 on every sample)
     assert r.best.cost == evaluate(inst, r.best.actions).cost
+
+
+@pytest.mark.parametrize("case", RECORDED[::2], ids=[f"{c[0]}-{c[1]}-{c[2]}" for c in RECORDED[::2]])
+def test_float32_copies_change_nothing_with_todays_bounds(case):
+    # with the shared-location shares and the DP table built at once
+    kind, n, seed, N, limit = case[:5]
+    inst = _instance(kind, n, seed, N)
+    out = []
+    for compact_from in (0, COMPACT_FROM):
+        bnb = BranchAndBound(inst, compact_from=compact_from)
+        bnb.dp_after_s = 0.0
+        r = bnb.solve(stop=MaxNodes(limit) if limit else None, incumbent_actions=greedy_plan(inst))
+        out.append((r.nodes, r.dominated, r.pruned, r.status, _plan(r.best.actions), r.best.cost,
+                    r.lower_bound))
+    assert out[0] == out[1]
 
 
 def test_open_nodes_hold_float32_times_only():

@@ -194,16 +194,25 @@ def test_solve_with_local_search_is_exact(monkeypatch, seed):
     # branch and bound proves the same optimum as without it
     import planner.search as search
 
+    import planner.search.local as local
+
     monkeypatch.setattr(search, "LOCAL_PROBE_S", 1e-6)
+    runs = []
+    run = local.LocalSearch.run
+    monkeypatch.setattr(local.LocalSearch, "run",
+                        lambda self, *a, **kw: runs.append(1) or run(self, *a, **kw))
     inst = Instance.build(random_scenario(9, seed, samples=150))
     seen = []
     a = solve(inst, callbacks=FunctionCallbacks(seen.append))
+    assert runs == [1], "the local search runs once, in the interlude"
     b = solve(inst, local_search=False)
     assert a.status == b.status == Status.OPTIMAL
     assert a.best.cost == pytest.approx(b.best.cost, rel=1e-9)
     assert a.lower_bound == pytest.approx(b.lower_bound, rel=1e-9)
-    assert any(p.phase == "search" and p.nodes == 0 and p.open_nodes == 0 for p in seen)
+    # one search: elapsed time and nodes never go back, the bound never down
     assert all(x.elapsed_s <= y.elapsed_s + 1e-9 for x, y in zip(seen, seen[1:]))
+    assert all(x.nodes <= y.nodes for x, y in zip(seen, seen[1:]))
+    assert seen[-1].nodes == a.nodes
 
 
 def test_solve_probe_proves_small_instances_without_local_search(monkeypatch):

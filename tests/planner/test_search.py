@@ -194,3 +194,35 @@ def test_memory_guard_stops_with_a_valid_result(big):
     r = BranchAndBound(big, max_open_bytes=1).solve(incumbent_actions=greedy_plan(big))
     assert r.status == Status.FEASIBLE and r.stopped_by == "memory"
     assert r.best is not None and r.lower_bound <= r.best.cost + 1e-9
+
+
+def test_interlude_offers_plans_mid_search_without_restarting():
+    # the branch and bound's interlude (where solve() runs the local search):
+    # called once, after the given time; the plans it returns become the
+    # incumbent at once, and the search goes on to the same proven optimum
+    from planner.search.bnb import BranchAndBound
+
+    inst = Instance.build(random_scenario(9, 4, samples=150))
+    plain = BranchAndBound(inst).solve()
+    assert plain.status == Status.OPTIMAL
+    coded = [(0 if k == "pick" else 1, inst.goal_ids.index(g)) for k, g in plain.best.actions]
+    calls, seen = [], []
+
+    class Rec(Callbacks):
+        def on_incumbent(self, cost, progress):
+            seen.append((progress.nodes, cost))
+
+    def fn(progress):
+        calls.append(progress.nodes)
+        return [coded, [(1, 0)]]  # the optimum, and a plan that is not valid (ignored)
+
+    r = BranchAndBound(inst).solve(callbacks=Rec(), interlude=(0.0, fn))
+    assert len(calls) == 1
+    assert r.status == Status.OPTIMAL
+    assert r.best.cost == pytest.approx(plain.best.cost, rel=1e-12)
+    # the optimum was the incumbent from the interlude on: no later improvement
+    assert seen[-1][1] == pytest.approx(plain.best.cost, rel=1e-12)
+    assert seen[-1][0] == calls[0]
+    # with the optimum known from the start, fewer nodes (here; not a theorem:
+    # dominance lists differ)
+    assert r.nodes <= plain.nodes

@@ -1,0 +1,142 @@
+"""Every lower bound of the branch and bound is admissible: at every node of
+the exhaustive enumeration tree it never exceeds the true optimum of the
+node's sub-problem (the cheapest feasible complete plan below it), and it
+says "nothing feasible below" only where the enumeration finds nothing.
+
+Each bound is tested on its own and together: the per-goal bound (success
+as if served next, own leg distances) alone, with the shared-location
+distance shares (``BranchAndBound.use_shares``), the time-free
+dynamic-programming table (``planner.search.dpbound``) alone, and all of
+them as the search combines them."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from planner.plan import Instance
+from planner.presets import random_document
+from planner.scenario import parse_scenario
+from planner.search import Status, solve
+from planner.search import bnb as bnb_module
+from planner.search.bnb import BranchAndBound
+from planner.search.dpbound import DPBound
+
+from .enumerator import subtree_optima
+from .test_enumerate import CASES, small_instance
+
+
+def shared_instance(k: int):
+    """Goals whose items and destinations share few locations (the case the
+    shared-location bound is for), capacity 1 to 3."""
+    doc = random_document(3 + k % 3, seed=500 + k, samples=48, capacity=1 + k % 3,
+                          minutes_per_goal=3.0, window_minutes=(6.0, 20.0))
+    items = doc["items"]
+    dests = sorted({g["destination"] for g in doc["goals"]})
+    for j, it in enumerate(items):
+        it["location"] = items[0]["location"] if j % 2 == 0 else items[-1]["location"]
+    for j, g in enumerate(doc["goals"]):
+        g["destination"] = dests[j % min(2, len(dests))]
+    return parse_scenario(doc)
+
+
+INSTANCES = [("small", k) for k in CASES if 3 <= 1 + k % 6] + [("shared", k) for k in range(12)]
+
+
+def build(which: str, k: int):
+    sc = small_instance(k) if which == "small" else shared_instance(k)
+    return sc, Instance.build(sc)
+
+
+def check(bnb: BranchAndBound, nodes) -> tuple[int, float]:
+    """Asserts admissibility at every node; returns how many nodes have a
+    feasible plan below them and the largest bound / optimum among them."""
+    tight, n = 0.0, 0
+    for nd in nodes:
+        b = bnb.bound(nd.loc, nd.t, nd.picked, nd.placed, nd.accrued)
+        if not np.isfinite(nd.best):
+            continue
+        n += 1
+        assert b is not None, f"bound says infeasible below a node with a plan of cost {nd.best}"
+        assert b <= nd.best + 1e-9 * max(1.0, abs(nd.best)), (b, nd.best)
+        if nd.best > 1e-9:
+            tight = max(tight, b / nd.best)
+    return n, tight
+
+
+@pytest.mark.parametrize("which,k", INSTANCES)
+def test_bounds_never_exceed_the_subtree_optimum(which, k):
+    sc, inst = build(which, k)
+    nodes = subtree_optima(sc, inst.world)
+    for shares in (False, True):
+        for dp in (False, True):
+            bnb = BranchAndBound(inst)
+            bnb.use_shares = shares and bnb.use_shares
+            if dp:
+                bnb.dp = DPBound(inst, bnb.Q)
+            check(bnb, nodes)
+    table = DPBound(inst, BranchAndBound(inst).Q)
+    for nd in nodes:  # the table alone
+        v = table.value(nd.loc, nd.picked, nd.placed, nd.accrued)
+        assert v <= nd.best + 1e-9 * max(1.0, abs(nd.best)), (v, nd.best)
+
+
+def test_the_shared_location_bound_is_exercised_and_raises_bounds():
+    # so that the test above could fail: on the shared-location instances the
+    # shares are on, raise the bound at many nodes, and reach the optimum at some
+    raised = total = 0
+    best_tight = 0.0
+    for k in range(12):
+        sc, inst = build("shared", k)
+        nodes = [nd for nd in subtree_optima(sc, inst.world) if np.isfinite(nd.best)]
+        on = BranchAndBound(inst)
+        assert on.use_shares, f"shared-{k}: no location with two actions"
+        off = BranchAndBound(inst)
+        off.use_shares = False
+        for nd in nodes:
+            a = off.bound(nd.loc, nd.t, nd.picked, nd.placed, nd.accrued)
+            b = on.bound(nd.loc, nd.t, nd.picked, nd.placed, nd.accrued)
+            assert b >= a - 1e-9 * max(1.0, a)  # the larger of two bounds per action
+            raised += b > a + 1e-9
+            total += 1
+            if nd.best > 1e-9:
+                best_tight = max(best_tight, b / nd.best)
+    assert raised >= total // 10, (raised, total)
+    assert best_tight > 0.999
+
+
+def test_the_dp_bound_is_exercised_and_raises_bounds():
+    # the table is above the plain bound at many nodes of these instances and
+    # equal to the optimum at some (so a wrong table would fail the test above)
+    raised = total = 0
+    best_tight = 0.0
+    for which, k in INSTANCES[::3]:
+        sc, inst = build(which, k)
+        nodes = [nd for nd in subtree_optima(sc, inst.world) if np.isfinite(nd.best)]
+        plain = BranchAndBound(inst)
+        table = DPBound(inst, plain.Q)
+        for nd in nodes:
+            a = plain.bound(nd.loc, nd.t, nd.picked, nd.placed, nd.accrued)
+            v = table.value(nd.loc, nd.picked, nd.placed, nd.accrued)
+            raised += v > a + 1e-9
+            total += 1
+            if nd.best > 1e-9 and nd.picked:
+                best_tight = max(best_tight, v / nd.best)
+    assert raised >= total // 20, (raised, total)
+    assert best_tight > 0.999
+
+
+@pytest.mark.parametrize("k", CASES[::2])
+def test_search_with_the_dp_bound_from_the_start_is_exact(monkeypatch, k):
+    # the table built at once and always kept: the same optimum as the
+    # enumeration-checked search without it
+    sc = small_instance(k)
+    inst = Instance.build(sc)
+    ref = solve(inst, local_search=False)
+    monkeypatch.setattr(bnb_module, "DP_AFTER_S", 0.0)
+    monkeypatch.setattr(bnb_module, "DP_SHARE", 0.0)
+    monkeypatch.setattr(bnb_module.dpbound, "NS_PER_CELL_GOAL", 0.0)
+    got = solve(inst, local_search=False)
+    assert got.status == ref.status
+    if ref.status == Status.OPTIMAL:
+        assert got.best.cost == pytest.approx(ref.best.cost, rel=1e-9, abs=1e-9)
