@@ -534,6 +534,27 @@ def summary(rows: list[Row], sizes: list[int]) -> str:
         ok = all(x is not None and x <= 0.1 for x in fis) and all(r.gap is not None for r in rs)
         add(target, f"first incumbent at most {f_num(worst, '.5f')} s; {gaps}", ok)
 
+    # issue 10's proof targets on the wide family
+    for n, limit in ((10, 3.0), (12, 20.0), (15, 120.0)):
+        rs = by_size(n, "wide")
+        target = f"wide-window {n} goals: proven optimal <= {limit:g} s on each seed (issue 10)"
+        if not rs:
+            add(target, "not run", None)
+            continue
+        slow = max(rs, key=lambda r: r.bnb_s if r.status == "optimal" else math.inf)
+        n_opt = sum(r.status == "optimal" for r in rs)
+        times = ", ".join(f"{r.bnb_s:.1f}" if r.status == "optimal" else f"not proven ({r.status}, "
+                          f"gap {f_num(r.gap, '.4f')})" for r in rs)
+        add(target, f"{n_opt}/{len(rs)} proven; s: {times}",
+            all(r.status == "optimal" and r.bnb_s <= limit for r in rs))
+
+    mibs = [(r.times_mib, r.name) for r in rows if r.times_mib is not None]
+    if mibs:
+        worst, name = max(mibs)
+        add("sample times held by any search <= 2048 MiB (issue 10)",
+            f"most {worst:.0f} MiB ({name}); whole run's peak resident {peak_rss_mib():.0f} MiB",
+            worst <= 2048)
+
     for fam, kind in (("random", "random"), ("random wide-window", "wide")):
         rs = by_size(20, kind)
         target = f"{fam} 20 goals: within 1 % of the best known plan <= 5 s, gap reported"
@@ -580,9 +601,9 @@ def parse_args(argv: Optional[list[str]] = None) -> argparse.Namespace:
     p.add_argument("--sizes", default="6,8,10,12,15,20",
                    help="goal counts of the random rows (default 6,8,10,12,15,20)")
     p.add_argument("--seeds", type=int, default=3, help="seeds per size: 0..SEEDS-1 (default 3)")
-    p.add_argument("--wide-sizes", default="10,12,20",
+    p.add_argument("--wide-sizes", default="10,12,15,20",
                    help="goal counts of the harder family with 10 to 25 minute windows "
-                        "(default 10,12,20; empty for none)")
+                        "(default 10,12,15,20; empty for none)")
     p.add_argument("--time-limit", type=float, default=60.0,
                    help="B&B time limit in s for rows of 15 or more goals (default 60)")
     p.add_argument("--base-time-limit", type=float, default=120.0,
