@@ -56,11 +56,12 @@ def solve(problem: Instance | Scenario, *, time_limit: Optional[float] = None,
     ``LOCAL_MIN_GOALS`` goals): the branch and bound runs alone for a probe
     of ``LOCAL_PROBE_S`` (at most a tenth of the time limit); when that does
     not finish it, the iterated local search of ``planner.search.local``
-    runs for :func:`local_budget` seconds from the greedy plan (each
-    improvement goes to the callbacks, phase ``search``, with the probe's node count),
-    and the branch and bound starts again for what is left of the limits
-    with every plan found offered as an incumbent: the answer is never worse
-    than the local search's, and only the branch and bound proves."""
+    runs in an interlude for :func:`local_budget` seconds from the greedy
+    plan (each improvement goes to the callbacks, phase ``search``, with the
+    branch and bound's node count and bound at the interlude), its plan
+    becomes the incumbent, and the branch and bound goes on with its open
+    list for what is left of the limits: the answer is never worse than the
+    local search's, and only the branch and bound proves."""
     inst = problem if isinstance(problem, Instance) else Instance.build(problem)
     clock = Clock()
     crit = [c for c in (stop,
