@@ -64,7 +64,8 @@ class _Node:
                  "action", "order", "bound", "depth", "dead", "expanded", "dive",
                  "t32", "tmin", "tmax", "pending", "settled")
 
-    def __init__(self, loc, picked, placed, load, t, accrued, parent, action, order, bound, depth):
+    def __init__(self, loc, picked, placed, load, t, accrued, parent, action, order, bound, depth,
+                 tmin=None, tmax=None):
         self.loc = loc
         self.picked = picked
         self.placed = placed
@@ -82,7 +83,9 @@ class _Node:
         self.t32 = None
         self.pending = 0
         self.settled = False
-        if t is not None:
+        if tmin is not None:
+            self.tmin, self.tmax = tmin, tmax
+        elif t is not None:
             self.tmin = float(t.min())
             self.tmax = float(t.max())
 
@@ -158,6 +161,8 @@ class BranchAndBound:
         for c in range(m):
             self.Q[c, :G] = inst.t_max[:, None] - pl - L[c, de]
             self.Q[c, G:] = np.where(avail_ok, D - L[c, il], -np.inf)
+        self.Qmin = self.Q.min(axis=2).tolist()
+        self.Qmax = self.Q.max(axis=2).tolist()
         skip = inst.must_skip
         act_items = [(g, int(il[g])) for g in range(G) if not skip[g] and not inst.in_payload[g]]
         act_dests = [(g, int(de[g])) for g in range(G) if not skip[g]]
@@ -188,10 +193,6 @@ class BranchAndBound:
         self.use_dp = True
         self.dp_after_s = DP_AFTER_S
         self.inv_n = 1.0 / self.N
-        # the bound's comparison goes into this buffer and is summed as uint8
-        # (counts are exact integers, so P is the same as a float sum's)
-        self._cmp = np.empty((2 * G, self.N), dtype=bool)
-        self._cnt = np.uint16 if self.N < 2**16 else np.int64
         self.stats_dominated = 0
         self.stats_pruned = 0
         self.stats_open = self.stats_open_bytes = 0
@@ -254,13 +255,18 @@ class BranchAndBound:
         return out
 
     # ------------------------------------------------------------------
-    def bound(self, loc: int, t: np.ndarray, picked: int, placed: int, accrued: float) -> Optional[float]:
+    def bound(self, loc: int, t: np.ndarray, picked: int, placed: int, accrued: float,
+              tmin: Optional[float] = None, tmax: Optional[float] = None) -> Optional[float]:
         """Lower bound on every complete plan below the node, or None when no
-        feasible plan is below it."""
-        # success bound of every goal as carried (rows 0..G-1) and as open
-        # (rows G..2G-1) in one comparison, then a plain loop over the goals
-        cmp = np.less_equal(t, self.Q[loc], out=self._cmp)
-        P = (np.add.reduce(cmp.view(np.uint8), axis=1, dtype=self._cnt) * self.inv_n).tolist()
+        feasible plan is below it (tmin, tmax: t's least and greatest, if known)."""
+        # a goal's success bound is the share of samples with t <= its row of
+        # Q[loc] (carried: row g, open: row G + g); counted only where the
+        # row's least and greatest limits leave it open (else it is 1 or 0,
+        # exactly: about half the rows on wide-window instances)
+        if tmin is None:
+            tmin, tmax = float(t.min()), float(t.max())
+        qmin, qmax, Qloc = self.Qmin[loc], self.Qmax[loc], self.Q[loc]
+        inv_n = self.inv_n
         G = self.G
         lb = accrued + self.base
         skipc, rw, ms, must = self.skipc, self.rw, self.ms, self.must
@@ -271,7 +277,12 @@ class BranchAndBound:
             if (picked >> g) & 1:
                 if (placed >> g) & 1:
                     continue
-                p = P[g]
+                if tmax <= qmin[g]:
+                    p = 1.0
+                elif tmin > qmax[g]:
+                    p = 0.0
+                else:
+                    p = np.count_nonzero(t <= Qloc[g]) * inv_n
                 if p < ms[g]:
                     return None
                 d = rw[g] * self.place_lb_carried[g][loc]
@@ -279,7 +290,13 @@ class BranchAndBound:
                     d = max(d, sh[de[g]])
                 lb += skipc[g] * (1.0 - p) + d
             else:
-                p = P[G + g]
+                r = G + g
+                if tmax <= qmin[r]:
+                    p = 1.0
+                elif tmin > qmax[r]:
+                    p = 0.0
+                else:
+                    p = np.count_nonzero(t <= Qloc[r]) * inv_n
                 if p < ms[g]:
                     if must[g]:
                         return None
@@ -544,11 +561,12 @@ class BranchAndBound:
             th = threshold()
             kept = []
             for (cl, cp, cpl, cload, tn, a, action, order) in children:
-                bd = self.bound(cl, tn, cp, cpl, a)
+                lo, hi = float(tn.min()), float(tn.max())
+                bd = self.bound(cl, tn, cp, cpl, a, lo, hi)
                 if bd is None or bd > th:
                     self.stats_pruned += 1
                     continue
-                child = _Node(cl, cp, cpl, cload, tn, a, node, action, order, bd, depth)
+                child = _Node(cl, cp, cpl, cload, tn, a, node, action, order, bd, depth, lo, hi)
                 if dominated(child):
                     self.stats_dominated += 1
                     continue
