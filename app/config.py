@@ -29,8 +29,10 @@ class Settings(BaseSettings):
     admin_password: Optional[str] = Field(None, description="the first admin's password")
     solve_time_limit: float = Field(60.0, gt=0, description="seconds per search of a job")
     search_memory_bytes: Optional[int] = Field(
-        None, gt=0, description="bytes of sample times a job's search may hold before it "
-        "stops with its best plan and gap (stopped_by memory); unset: the planner's 6 GiB")
+        None, gt=0, description="bytes of sample times a job's search may hold: beyond it "
+        "the search sheds the open nodes of larger bound (keeping their least bound as its "
+        "proven bound), and stops with its best plan and gap (stopped_by memory) only when "
+        "that cannot help; unset: the planner's 1.25 GiB")
     heartbeat_s: float = Field(5.0, gt=0)
     stale_s: float = Field(30.0, gt=0)
     workers: Optional[int] = Field(None, ge=1, description="processes for a review's re-solves")

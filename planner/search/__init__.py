@@ -54,7 +54,7 @@ def solve(problem: Instance | Scenario, *, time_limit: Optional[float] = None,
 
     ``local_search`` (None: when the instance has at least
     ``LOCAL_MIN_GOALS`` goals): the branch and bound runs alone for a probe
-    of ``LOCAL_PROBE_S`` (at most a tenth of the time limit); when that does
+    of :func:`local_probe` seconds (at most a tenth of the time limit); when that does
     not finish it, the iterated local search of ``planner.search.local``
     runs in an interlude for :func:`local_budget` seconds from the greedy
     plan (each improvement goes to the callbacks, phase ``search``, with the
@@ -95,13 +95,27 @@ LOCAL_MIN_GOALS = 9  # local search by default from this many goals (smaller: th
 LOCAL_SHARE = 0.1  # share of the time limit given to the local search
 LOCAL_MAX_S = 3.0  # at most this long
 LOCAL_NO_LIMIT_S = 1.0  # without a time limit
+# from this many goals the branch and bound seldom proves anything in its
+# probe, and the local search needs longer (20 goals, from the greedy plan:
+# within 1 % of the best known plan after 3.1-5.5 s): a short probe, a
+# longer local search
+LOCAL_BIG_GOALS = 16
+LOCAL_BIG_PROBE_S = 0.25
+LOCAL_BIG_MAX_S = 6.0
 
 
 def local_budget(inst: Instance, time_limit: Optional[float]) -> float:
     """Seconds of local search between the probe and the branch and bound."""
     if time_limit is None:
         return LOCAL_NO_LIMIT_S
-    return min(LOCAL_SHARE * time_limit, LOCAL_MAX_S)
+    cap = LOCAL_BIG_MAX_S if inst.n_goals >= LOCAL_BIG_GOALS else LOCAL_MAX_S
+    return min(LOCAL_SHARE * time_limit, cap)
+
+
+def local_probe(inst: Instance, time_limit: Optional[float]) -> float:
+    """Seconds of branch and bound before the local search's interlude."""
+    probe = LOCAL_BIG_PROBE_S if inst.n_goals >= LOCAL_BIG_GOALS else LOCAL_PROBE_S
+    return probe if time_limit is None else min(probe, LOCAL_SHARE * time_limit)
 
 
 def local_stagnation(inst: Instance) -> int:
@@ -139,7 +153,7 @@ def _solve_with_local_search(inst: Instance, bnb: BranchAndBound, greedy, seeds,
     twice)."""
     div = inst.scenario.diversity
     cb = _Once(callbacks) if callbacks is not None else None
-    probe = LOCAL_PROBE_S if time_limit is None else min(LOCAL_PROBE_S, LOCAL_SHARE * time_limit)
+    probe = local_probe(inst, time_limit)
     crit = [c for c in (stop, MaxRuntime(time_limit) if time_limit is not None else None,
                         MaxNodes(node_limit) if node_limit is not None else None) if c is not None]
     criterion = None if not crit else (crit[0] if len(crit) == 1 else AnyOf(*crit))

@@ -46,7 +46,8 @@ REPORT_EVERY_S = 0.25  # progress reports: at least twice a second
 STOP_EVERY = 16  # expansions between two looks at the stopping criteria
 DIVE_EVERY = 200  # best-first expansions between two dives for incumbents
 DOMINANCE_LIST = 24  # entries kept per dominance key (more: no check; still exact)
-MAX_OPEN_BYTES = 6 * 2**30  # nodes' time vectors: stop (with the gap) beyond this
+MAX_OPEN_BYTES = 5 * 2**28  # nodes' sample times: shed open nodes beyond this (1.25 GiB)
+SHED_TO = 0.6  # shedding at the memory limit goes down to this share of it
 DP_SHARE = 0.5  # the DP bound is kept when its root value is this share of the incumbent
 DP_AFTER_S = 0.3  # a search still running after this long builds the DP bound (if it fits)
 COMPACT_FROM = 256 * 2**20  # beyond this many bytes of times, open nodes keep float32 copies
@@ -62,7 +63,7 @@ class _Node:
     # ancestors' when needed (_exact_t).  settled: no longer open
     __slots__ = ("loc", "picked", "placed", "load", "t", "accrued", "parent",
                  "action", "order", "bound", "depth", "dead", "expanded", "dive",
-                 "t32", "tmin", "tmax", "pending", "settled")
+                 "t32", "tmin", "tmax", "pending", "settled", "in_dom")
 
     def __init__(self, loc, picked, placed, load, t, accrued, parent, action, order, bound, depth,
                  tmin=None, tmax=None):
@@ -83,6 +84,7 @@ class _Node:
         self.t32 = None
         self.pending = 0
         self.settled = False
+        self.in_dom = False  # an entry of a dominance list (its times are compared)
         if tmin is not None:
             self.tmin, self.tmax = tmin, tmax
         elif t is not None:
@@ -377,6 +379,8 @@ class BranchAndBound:
         fresh: dict = {}  # exact times of the last expansion's children (not counted: one expansion)
         peak = 0
         exact_t = self._exact_t
+        shed_lb = np.inf  # least bound of the open nodes shed at the memory limit
+        self.stats_shed = 0
 
         def threshold() -> float:
             if bandrec is not None and np.isfinite(best_cost):
@@ -385,7 +389,7 @@ class BranchAndBound:
 
         def progress() -> Progress:
             lb = open_heap[0][0] if open_heap else best_cost
-            lb = min(lb, best_cost)
+            lb = min(lb, best_cost, shed_lb)
             # the optimum is proven and the search goes on only for the band
             band_phase = bandrec is not None and open_heap and np.isfinite(best_cost) \
                 and lb >= best_cost - 1e-9 * max(1.0, abs(best_cost))
@@ -415,6 +419,7 @@ class BranchAndBound:
             t, acc = node.t, node.accrued + 1e-12
             if lst is None:
                 dom[key] = [node]
+                node.in_dom = True
                 return False
             # the same tests as on exact times: tmin/tmax are a necessary
             # condition, t32 decides unless a time lies within its rounding
@@ -441,11 +446,13 @@ class BranchAndBound:
                 if acc <= other.accrued + 1e-12 and tmin <= other.tmin and tmax <= other.tmax \
                         and self._leq(t, other, br):
                     other.dead = True
+                    other.in_dom = False
                     release(other)
                 else:
                     keep.append(other)
             if len(keep) < DOMINANCE_LIST:
                 keep.append(node)
+                node.in_dom = True
             dom[key] = keep
             return False
 
@@ -483,8 +490,8 @@ class BranchAndBound:
         def unhold(p: _Node) -> None:
             nonlocal held
             p.pending -= 1
-            if p.pending == 0 and p.dead:
-                drop(p)
+            if p.pending == 0 and (p.dead or not p.in_dom):
+                drop(p)  # no open child, and no dominance test needs its times
             elif p.pending == 0 and p.parent is not None and p.t is not None \
                     and held > compact_from:
                 p.t32 = p.t.astype(np.float32)
@@ -522,6 +529,68 @@ class BranchAndBound:
                 if held > peak:
                     peak = held
             settle(node)
+
+        def shed() -> None:
+            """At the memory limit, down to SHED_TO of it: drop the worse half
+            (by bound) of the open nodes, keeping the least bound among them
+            as a cap on the proven lower bound (their subtrees are not
+            searched; the answer is still proven when the incumbent is no
+            costlier than that cap); then, if that is not enough, forget all
+            dominance entries of expanded nodes and the exact times of the
+            open nodes' ancestors (more nodes, and longer replays from the
+            root: never a wrong answer); then halve the open nodes again."""
+            nonlocal shed_lb, open_heap
+            target = SHED_TO * self.max_open_bytes
+            live = [e for e in open_heap if not (e[3].dead or e[3].expanded)]
+            live.sort(key=lambda e: (e[0], -e[1], e[2]))
+
+            def halve() -> None:
+                nonlocal live
+                half = (len(live) + 1) // 2
+                for b, _, _, node in live[half:]:
+                    shed_lb_min(b)
+                    node.dead = True
+                    node.in_dom = False
+                    release(node)
+                self.stats_shed += len(live) - half
+                live = live[:half]
+
+            halve()
+            forgot = False
+            while held > target and len(live) > 1:
+                if not forgot:
+                    forgot = True
+                    for key, lst in list(dom.items()):
+                        for o in lst:
+                            if o.expanded:
+                                o.in_dom = False
+                                drop(o)
+                        keep = [o for o in lst if not (o.dead or o.expanded)]
+                        if keep:
+                            dom[key] = keep
+                        else:
+                            del dom[key]
+                    for e in live:  # replays now start further up (the root keeps its times)
+                        p = e[3].parent
+                        while p is not None and p.parent is not None and (
+                                p.t is not None or p.t32 is not None):
+                            drop(p)
+                            p = p.parent
+                    continue
+                halve()
+            for key, lst in list(dom.items()):
+                keep = [o for o in lst if not o.dead]
+                if keep:
+                    dom[key] = keep
+                else:
+                    del dom[key]
+            open_heap = live
+            heapq.heapify(open_heap)
+
+        def shed_lb_min(b: float) -> None:
+            nonlocal shed_lb
+            if b < shed_lb:
+                shed_lb = b
 
         if root_bound is not None:
             root = _Node(inst.start, picked0, 0, bin(picked0).count("1"), t0, 0.0,
@@ -608,8 +677,12 @@ class BranchAndBound:
                     stopped_by = "cancelled" if cancelled else "limit"
                     break
             if held > self.max_open_bytes:
-                stopped_by = "memory"
-                break
+                shed()
+                if held > self.max_open_bytes:
+                    stopped_by = "memory"
+                    break
+                if not open_heap and diving is None:
+                    break
             if el - last_report >= REPORT_EVERY_S:
                 last_report = el
                 cb.on_progress(progress())
@@ -619,6 +692,8 @@ class BranchAndBound:
                 node, diving = diving, None
                 if node.dead or node.expanded or node.bound > threshold():
                     settle(node)
+                    if not (node.expanded or node.in_dom):
+                        drop(node)
                     continue
             else:
                 b, _, k, node = heapq.heappop(open_heap)
@@ -627,6 +702,8 @@ class BranchAndBound:
                 if b > threshold():
                     self.stats_pruned += 1
                     settle(node)
+                    if not node.in_dom:
+                        drop(node)
                     continue
                 if dp_from is not None and k < dp_from and self.dp is not None:
                     # made before the DP bound: bound it again, back in line
@@ -634,6 +711,8 @@ class BranchAndBound:
                     if v > threshold():
                         self.stats_pruned += 1
                         settle(node)
+                        if not node.in_dom:
+                            drop(node)
                         continue
                     if v > b:
                         node.bound = v
@@ -649,7 +728,10 @@ class BranchAndBound:
                 diving.dive = True
 
         if status is None:
-            status = Status.FEASIBLE if open_heap else Status.OPTIMAL
+            unproven = bool(open_heap) or shed_lb < best_cost - 1e-9 * max(1.0, abs(best_cost))
+            status = Status.FEASIBLE if unproven else Status.OPTIMAL
+            if not open_heap and unproven:
+                stopped_by = "memory"  # what was shed kept it from a proof
         # what the open nodes (not expanded, not dominated) hold when it stops
         live = [e[3] for e in open_heap if not (e[3].dead or e[3].expanded)]
         self.stats_open = len(live)
@@ -683,7 +765,7 @@ class BranchAndBound:
                 lower = best_eval.cost
             else:
                 lower = min(lower, best_eval.cost)
-        band_complete = bandrec is not None and stopped_by is None
+        band_complete = bandrec is not None and stopped_by is None and not self.stats_shed
         return SolveResult(
             status=status, best=best_eval, nodes=nodes, elapsed_s=clock.elapsed(),
             lower_bound=float(lower),  # +inf when proven infeasible

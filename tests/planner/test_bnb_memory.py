@@ -1,7 +1,8 @@
 """Cheaper nodes and bounded memory (issue 10, points 3 and 4) change nothing the
 search decides: the same nodes, bounds, dominance, plans and costs as the
 search with float64 times everywhere, recorded before the change; the open
-nodes hold half the bytes; the memory guard stops at its configured limit."""
+nodes hold half the bytes; at the memory limit the search sheds open nodes
+and stays honest, and stops only when shedding cannot help."""
 
 from __future__ import annotations
 
@@ -125,25 +126,51 @@ def test_dominance_on_float32_copies_decides_as_on_exact_times():
     assert bnb._leq(exact - 1.0, child) and not bnb._leq(exact + 1.0, child)
 
 
-def test_memory_guard_stops_at_the_configured_limit():
+@pytest.mark.parametrize("kind,n,seed,N", [("wide", 10, 1, 300), ("random", 12, 0, 300),
+                                           ("wide", 8, 0, 200)])
+def test_shedding_at_the_memory_limit_keeps_the_answer_honest(kind, n, seed, N):
+    # below the unbounded search's peak the search sheds open nodes instead
+    # of stopping: the bytes stay within the limit (plus one expansion's
+    # children), the plan is feasible, the lower bound is below the true
+    # optimum, and "optimal" is claimed only for the true optimum
+    inst = _instance(kind, n, seed, N)
+    full = BranchAndBound(inst).solve(incumbent_actions=greedy_plan(inst))
+    assert full.status == Status.OPTIMAL
+    opt = full.best.cost
+    slack = 2 * inst.n_goals * N * 8
+    proven = []
+    for share in (0.5, 0.2, 0.05):
+        limit = int(share * full.peak_time_bytes)
+        bnb = BranchAndBound(inst, max_open_bytes=limit, compact_from=limit // 2)
+        r = bnb.solve(incumbent_actions=greedy_plan(inst))
+        assert bnb.stats_shed > 0
+        assert r.peak_time_bytes <= limit + slack
+        assert r.best is not None and r.best.feasible
+        assert r.lower_bound <= opt + 1e-9 * opt and opt <= r.best.cost + 1e-9 * opt
+        if r.status == Status.OPTIMAL:
+            assert r.best.cost == pytest.approx(opt, rel=1e-12)
+            proven.append(share)
+        else:
+            assert r.status == Status.FEASIBLE and r.stopped_by == "memory" and r.gap > 0
+    assert 0.5 in proven  # half the bytes: still proven (shedding, not stopping)
+
+
+def test_memory_guard_stops_when_shedding_cannot_help():
+    # one byte: nothing can be shed below it; the search stops at once
     inst = _instance("wide", 10, 1, 300)
-    limit = 2 * 2**20
-    r = BranchAndBound(inst, max_open_bytes=limit, compact_from=2**20).solve(
-        incumbent_actions=greedy_plan(inst))
-    assert r.stopped_by == "memory"
-    assert r.status == Status.FEASIBLE
+    r = BranchAndBound(inst, max_open_bytes=1).solve(incumbent_actions=greedy_plan(inst))
+    assert r.stopped_by == "memory" and r.status == Status.FEASIBLE
     assert r.best is not None and r.best.feasible and r.gap is not None
-    assert limit < r.peak_time_bytes <= limit + 16 * 2 * inst.n_goals * inst.n_samples * 8
-    full = BranchAndBound(inst).solve(stop=MaxNodes(r.nodes), incumbent_actions=greedy_plan(inst))
-    assert full.stopped_by == "limit" and full.nodes == r.nodes  # stopped where the bytes ran out
 
 
 def test_solve_takes_the_memory_limit():
     inst = _instance("wide", 8, 0, 200)
-    r = solve(inst, max_open_bytes=2**20)
-    assert r.stopped_by == "memory" and r.status == Status.FEASIBLE
+    free = solve(inst, local_search=False)
+    assert free.peak_time_bytes > 2**20
+    r = solve(inst, max_open_bytes=2**20, local_search=False)
+    assert r.peak_time_bytes <= 2**20 + 2 * inst.n_goals * 200 * 8
     assert r.best is not None and r.best.feasible
-    assert r.peak_time_bytes > 2**20
+    assert r.lower_bound <= free.best.cost + 1e-9 <= r.best.cost + 2e-9
 
 
 def test_the_service_setting_reaches_the_review(tmp_path, monkeypatch):
@@ -153,6 +180,6 @@ def test_the_service_setting_reaches_the_review(tmp_path, monkeypatch):
     assert Settings(data_dir=tmp_path).search_memory_bytes == 123456
     from planner.review import review
 
-    rv = review(_instance("wide", 8, 0, 200), workers=1, max_open_bytes=2**20,
+    rv = review(_instance("wide", 8, 0, 200), workers=1, max_open_bytes=1,
                 with_sensitivity=False, with_skipped=False)
     assert rv.result.stopped_by == "memory"
