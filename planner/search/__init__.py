@@ -100,7 +100,7 @@ LOCAL_NO_LIMIT_S = 1.0  # without a time limit
 # within 1 % of the best known plan after 3.1-5.5 s): a short probe, a
 # longer local search
 LOCAL_BIG_GOALS = 16
-LOCAL_BIG_PROBE_S = 0.25
+LOCAL_BIG_PROBE_S = 0.1
 LOCAL_BIG_MAX_S = 6.0
 
 

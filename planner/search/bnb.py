@@ -49,7 +49,8 @@ DOMINANCE_LIST = 24  # entries kept per dominance key (more: no check; still exa
 MAX_OPEN_BYTES = 5 * 2**28  # nodes' sample times: shed open nodes beyond this (1.25 GiB)
 SHED_TO = 0.6  # shedding at the memory limit goes down to this share of it
 DP_SHARE = 0.5  # the DP bound is kept when its root value is this share of the incumbent
-DP_AFTER_S = 0.3  # a search still running after this long builds the DP bound (if it fits)
+DP_AFTER_NODES = 2000  # a search still running after this many expansions builds the DP bound
+DP_NODES_PER_S = 5000  # expansions a second, to weigh the table's build time in expansions
 COMPACT_FROM = 256 * 2**20  # beyond this many bytes of times, open nodes keep float32 copies
 _F32_UP = np.float32(np.inf)
 _F32_DOWN = np.float32(-np.inf)
@@ -190,10 +191,11 @@ class BranchAndBound:
         self.dist = dist
         self._shares_init(act_items, act_dests)
         # the dynamic-programming bound (dpbound.py): built by a search still
-        # running after dp_after_s, kept when it is above this bound at the root
+        # running after dp_after_nodes expansions (a count, not a time, so
+        # that the same inputs give the same search), kept where it pays
         self.dp = None
         self.use_dp = True
-        self.dp_after_s = DP_AFTER_S
+        self.dp_after_nodes = DP_AFTER_NODES
         self.inv_n = 1.0 / self.N
         self.stats_dominated = 0
         self.stats_pruned = 0
@@ -357,8 +359,9 @@ class BranchAndBound:
         dp_pending = self.use_dp and dpbound.DPBound.fits(inst)
         dp_from = None  # heap entries pushed before the DP bound have only the plain bound
         # the table is built once the search has run a while: at least
-        # dp_after_s, and twice its estimated build time
-        dp_at = max(self.dp_after_s, 2.0 * dpbound.build_seconds(inst)) if dp_pending else 0.0
+        # dp_after_nodes expansions, and twice its estimated build time
+        dp_at = max(self.dp_after_nodes,
+                    2.0 * dpbound.build_seconds(inst) * DP_NODES_PER_S) if dp_pending else 0
         self.stats_dp = None
 
         picked0 = 0
@@ -658,7 +661,7 @@ class BranchAndBound:
         next_check = 0
         while open_heap or diving is not None:
             el = clock.elapsed()
-            if dp_pending and el >= dp_at:
+            if dp_pending and nodes >= dp_at:
                 dp_pending = False
                 if self._build_dp(root_bound, picked0, best_cost):
                     dp_from = counter + 1
@@ -824,11 +827,15 @@ class BranchAndBound:
         inst = self.inst
         if kind == 0:
             i = int(inst.item_loc[g])
-            tn = np.maximum(t + self.T[loc, i], inst.avail[g]) + inst.pick_s
+            tn = t + self.T[loc, i]  # in place below: the same arithmetic, fewer arrays
+            np.maximum(tn, inst.avail[g], out=tn)
+            tn += inst.pick_s
             return (i, picked | (1 << g), placed, load + 1, tn,
                     acc + self.rw[g] * self.dist[loc, i], (0, g), order)
         d = int(inst.dest[g])
-        tn = np.maximum(t + self.T[loc, d] + inst.place_s, inst.t_min[g])
+        tn = t + self.T[loc, d]
+        tn += inst.place_s
+        np.maximum(tn, inst.t_min[g], out=tn)
         P = np.count_nonzero(tn <= inst.t_max[g]) / self.N
         if P < self.ms[g]:
             return None
@@ -859,17 +866,18 @@ class BranchAndBound:
 
 
 def _brackets(t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """The largest float32 <= t and the least float32 >= t, sample by sample.
+    """A float32 td <= t and a float32 tu >= t, sample by sample: the
+    neighbours of t's nearest float32 r (at most one step looser than the
+    tightest, and three numpy calls instead of seven).
 
     A stored copy o (t rounded to the nearest float32) has the exact time x
     strictly between o's float32 neighbours, so for float32 values
     o < td  =>  x < succ(o) <= td <= t,   o > tu  =>  x > pred(o) >= tu >= t,
     tu < o  =>  t <= tu <= pred(o) < x,   td > o  =>  t >= td >= succ(o) > x:
-    the comparisons with the copy decide only what the exact times decide."""
+    the comparisons with the copy decide only what the exact times decide
+    (a looser bracket only sends more tests to the exact times)."""
     r = t.astype(np.float32)
-    td = np.where(r > t, np.nextafter(r, _F32_DOWN), r)
-    tu = np.where(r < t, np.nextafter(r, _F32_UP), r)
-    return td, tu
+    return np.nextafter(r, _F32_DOWN), np.nextafter(r, _F32_UP)
 
 
 def _node_cap(stop: Optional[StoppingCriterion]) -> float:

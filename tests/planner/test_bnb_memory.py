@@ -78,7 +78,7 @@ def test_float32_copies_change_nothing_with_todays_bounds(case):
     out = []
     for compact_from in (0, COMPACT_FROM):
         bnb = BranchAndBound(inst, compact_from=compact_from)
-        bnb.dp_after_s = 0.0
+        bnb.dp_after_nodes = 0
         r = bnb.solve(stop=MaxNodes(limit) if limit else None, incumbent_actions=greedy_plan(inst))
         out.append((r.nodes, r.dominated, r.pruned, r.status, _plan(r.best.actions), r.best.cost,
                     r.lower_bound))

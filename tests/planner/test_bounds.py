@@ -133,7 +133,7 @@ def test_search_with_the_dp_bound_from_the_start_is_exact(monkeypatch, k):
     sc = small_instance(k)
     inst = Instance.build(sc)
     ref = solve(inst, local_search=False)
-    monkeypatch.setattr(bnb_module, "DP_AFTER_S", 0.0)
+    monkeypatch.setattr(bnb_module, "DP_AFTER_NODES", 0)
     monkeypatch.setattr(bnb_module, "DP_SHARE", 0.0)
     monkeypatch.setattr(bnb_module.dpbound, "NS_PER_CELL_GOAL", 0.0)
     got = solve(inst, local_search=False)
