@@ -79,7 +79,7 @@ def solve(problem: Instance | Scenario, *, time_limit: Optional[float] = None,
     if not local_search:
         result = bnb.solve(stop=criterion, callbacks=callbacks, band=div.band,
                            band_limit=div.band_limit, collect_band=collect_band,
-                           incumbent_actions=greedy, incumbents=seeds)
+                           incumbent_actions=greedy, incumbents=seeds, clock=clock)
     else:
         result = _solve_with_local_search(inst, bnb, greedy, seeds, time_limit, node_limit,
                                           stop, callbacks, collect_band, clock)
@@ -101,7 +101,7 @@ LOCAL_NO_LIMIT_S = 1.0  # without a time limit
 # longer local search
 LOCAL_BIG_GOALS = 16
 LOCAL_BIG_PROBE_S = 0.1
-LOCAL_BIG_MAX_S = 6.0
+LOCAL_BIG_MAX_S = 8.0
 
 
 def local_budget(inst: Instance, time_limit: Optional[float]) -> float:
@@ -164,8 +164,7 @@ def _solve_with_local_search(inst: Instance, bnb: BranchAndBound, greedy, seeds,
 
     result = bnb.solve(stop=criterion, callbacks=cb, band=div.band, band_limit=div.band_limit,
                        collect_band=collect_band, incumbent_actions=greedy, incumbents=seeds,
-                       interlude=(probe, interlude))
-    result.elapsed_s = clock.elapsed()
+                       interlude=(probe, interlude), clock=clock)
     return result
 
 

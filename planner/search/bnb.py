@@ -220,12 +220,20 @@ class BranchAndBound:
         dist = self.dist
         locs = sorted({l for _, l in act_items} | {l for _, l in act_dests})
         item = {l: sum(1 << g for g, x in act_items if x == l) for l in locs}
-        dest = {l: sum(1 << g for g, x in act_dests if x == l) for l in locs}
+        # a goal picked and placed at the same location enters it once for
+        # both actions: its place is counted there only once it is picked
+        self.same_loc = [False] * G
+        for g, x in act_items:
+            self.same_loc[g] = int(self.inst.dest[g]) == x
+        dest = {l: sum(1 << g for g, x in act_dests if x == l and not self.same_loc[g])
+                for l in locs}
+        same = {l: sum(1 << g for g, x in act_items if x == l and self.same_loc[g]) for l in locs}
         # per location: (l, item mask, dest mask, least robot weight, other
         # locations nearest first as (distance into l, location))
-        self.sh_table = [(l, item[l], dest[l],
+        self.sh_table = [(l, item[l], dest[l] | same[l],
                           min(self.rw[g] for g in range(G) if (item[l] | dest[l]) >> g & 1),
-                          sorted((float(dist[x, l]), x) for x in locs if x != l)) for l in locs]
+                          sorted((float(dist[x, l]), x) for x in locs if x != l), same[l])
+                         for l in locs]
         self.sh_m = dist.shape[0]
         self.sh_dist = dist.tolist()
         self.item_at = [int(x) for x in self.inst.item_loc]
@@ -239,13 +247,14 @@ class BranchAndBound:
         k = [0] * self.sh_m
         open_ = []
         for row in self.sh_table:
-            n = (row[1] & nopick).bit_count() + (row[2] & noplace).bit_count()
+            # a same-location goal counts once: its pick while open, else its place
+            n = (row[1] & nopick).bit_count() + (row[2] & noplace & ~(row[5] & nopick)).bit_count()
             if n:
                 k[row[0]] = n
                 open_.append(row)
         out = [0.0] * self.sh_m
         into = self.sh_dist[loc]
-        for l, _, _, w, near in open_:
+        for l, _, _, w, near, _ in open_:
             if l == loc:
                 continue
             d = into[l]
@@ -307,8 +316,9 @@ class BranchAndBound:
                     lb += skipc[g]
                     continue
                 if self.use_shares:
-                    d = max(rw[g] * self.pick_lb[g][loc], sh[il[g]]) \
-                        + max(rw[g] * self.place_lb_open[g], sh[de[g]])
+                    d = max(rw[g] * self.pick_lb[g][loc], sh[il[g]]) + (
+                        rw[g] * self.place_lb_open[g] if self.same_loc[g]  # its one entry: the pick's
+                        else max(rw[g] * self.place_lb_open[g], sh[de[g]]))
                 else:
                     d = rw[g] * (self.pick_lb[g][loc] + self.place_lb_open[g])
                 att = skipc[g] * (1.0 - p) + d
@@ -338,8 +348,8 @@ class BranchAndBound:
               collect_band: bool = False,
               incumbent_actions: Optional[list[tuple[int, int]]] = None,
               incumbents: Sequence[Sequence[tuple[int, int]]] = (),
-              interlude: Optional[tuple[float, Callable[[Progress], Sequence]]] = None
-              ) -> SolveResult:
+              interlude: Optional[tuple[float, Callable[[Progress], Sequence]]] = None,
+              clock: Optional[Clock] = None) -> SolveResult:
         """Best first from the root; ``incumbent_actions`` and ``incumbents``
         are plans (coded actions) offered before the first expansion, e.g. a
         greedy plan or plans known to be feasible (an invalid one is ignored).
@@ -347,9 +357,10 @@ class BranchAndBound:
         ``interlude`` (seconds, fn): once the search has run that long and is
         not done, ``fn(progress)`` is called once (e.g. a local search) and
         every plan it returns is offered as an incumbent; the search then goes
-        on with its open list as it was (no restart)."""
+        on with its open list as it was (no restart).  ``clock``: the caller's,
+        so that times and time limits count from its start (default: a new one)."""
         inst = self.inst
-        clock = Clock()
+        clock = clock or Clock()
         cb = callbacks or Callbacks()
         G, N = self.G, self.N
         cap = inst.capacity
@@ -383,6 +394,9 @@ class BranchAndBound:
         peak = 0
         exact_t = self._exact_t
         shed_lb = np.inf  # least bound of the open nodes shed at the memory limit
+        lb_seen = -np.inf
+        expanding = np.inf
+        finished = False
         self.stats_shed = 0
 
         def threshold() -> float:
@@ -391,8 +405,18 @@ class BranchAndBound:
             return best_cost - 1e-9
 
         def progress() -> Progress:
-            lb = open_heap[0][0] if open_heap else best_cost
-            lb = min(lb, best_cost, shed_lb)
+            nonlocal lb_seen  # expanding, finished: read only
+            if open_heap or not finished:
+                # the least bound of what is open (the node being expanded is
+                # off the heap; before the root is pushed, the root's bound)
+                lb = open_heap[0][0] if open_heap else (
+                    np.inf if root_bound is None else root_bound)
+                lb = min(lb, shed_lb, expanding)
+            else:
+                lb = min(best_cost, shed_lb)  # the search is over
+            # any bound proven so far holds: the reported one never goes down
+            lb_seen = max(lb_seen, lb)
+            lb = min(lb_seen, best_cost)
             # the optimum is proven and the search goes on only for the band
             band_phase = bandrec is not None and open_heap and np.isfinite(best_cost) \
                 and lb >= best_cost - 1e-9 * max(1.0, abs(best_cost))
@@ -723,13 +747,16 @@ class BranchAndBound:
                         heapq.heappush(open_heap, (v, -node.depth, counter, node))
                         continue
             nodes += 1
+            expanding = node.bound  # off the heap while its children are made
             kids = expand(node)
+            expanding = np.inf
             if kids and (node.dive or nodes >= next_dive):
                 if not node.dive:
                     next_dive = nodes + DIVE_EVERY
                 diving = min(kids, key=lambda c: (c.bound, -c.depth))
                 diving.dive = True
 
+        finished = True
         if status is None:
             unproven = bool(open_heap) or shed_lb < best_cost - 1e-9 * max(1.0, abs(best_cost))
             status = Status.FEASIBLE if unproven else Status.OPTIMAL

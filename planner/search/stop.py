@@ -98,7 +98,9 @@ class AnyOf:
         return any(c(progress) for c in self.criteria)
 
     def cancelled(self, progress: Progress) -> bool:
-        return any(isinstance(c, Cancelled) and c(progress) for c in self.criteria)
+        """Did a cancellation among the criteria (nested ones too) ask to stop?"""
+        return any((isinstance(c, Cancelled) and c(progress))
+                   or (isinstance(c, AnyOf) and c.cancelled(progress)) for c in self.criteria)
 
 
 class Callbacks:

@@ -40,11 +40,27 @@ def shared_instance(k: int):
     return parse_scenario(doc)
 
 
-INSTANCES = [("small", k) for k in CASES if 3 <= 1 + k % 6] + [("shared", k) for k in range(12)]
+def same_location_instance(k: int):
+    """Two items at one location, and a goal picked and placed at the same
+    location of its own (its one entry there serves both actions), with a
+    human effort so that attempting it counts."""
+    doc = random_document(3, seed=500 + k, samples=16, capacity=1 + k % 2,
+                          minutes_per_goal=3.0, window_minutes=(6.0, 20.0))
+    items = doc["items"]
+    items[1]["location"] = items[0]["location"]
+    g = doc["goals"][2]
+    g["destination"] = next(it["location"] for it in items if it["id"] == g["item"])
+    g["human_effort"] = 5000.0
+    return parse_scenario(doc)
+
+
+INSTANCES = [("small", k) for k in CASES if 3 <= 1 + k % 6] + [("shared", k) for k in range(12)] \
+    + [("same", k) for k in range(6)]
 
 
 def build(which: str, k: int):
-    sc = small_instance(k) if which == "small" else shared_instance(k)
+    sc = {"small": small_instance, "shared": shared_instance,
+          "same": same_location_instance}[which](k)
     return sc, Instance.build(sc)
 
 

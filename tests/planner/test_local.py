@@ -267,3 +267,15 @@ def test_solve_cancel_during_local_search():
     r = solve(inst, stop=Cancelled(lambda: True), local_search=True)
     assert r.status == Status.CANCELLED
     assert r.best is not None and r.best.feasible
+
+
+def test_solve_cancel_inside_a_combined_criterion():
+    # a cancellation nested in the caller's AnyOf is still a cancellation
+    from planner.search import AnyOf, MaxRuntime
+
+    inst = Instance.build(random_scenario(15, 0, samples=200))
+    for ls in (True, False):
+        r = solve(inst, stop=AnyOf(Cancelled(lambda: True), MaxRuntime(30.0)), time_limit=30.0,
+                  local_search=ls)
+        assert r.status == Status.CANCELLED and r.stopped_by == "cancelled"
+        assert r.best is not None and r.best.feasible

@@ -226,3 +226,33 @@ def test_interlude_offers_plans_mid_search_without_restarting():
     # with the optimum known from the start, fewer nodes (here; not a theorem:
     # dominance lists differ)
     assert r.nodes <= plain.nodes
+
+
+@pytest.mark.parametrize("how", ["plain", "local search", "shedding"])
+def test_reported_lower_bound_never_goes_down_nor_past_the_optimum(how, monkeypatch):
+    import planner.search as search
+
+    inst = Instance.build(random_scenario(10, 1, samples=300, window_minutes=(10.0, 25.0)))
+    opt = solve(inst, local_search=False).best.cost
+    kw = {"local_search": False}
+    if how == "local search":
+        monkeypatch.setattr(search, "LOCAL_PROBE_S", 1e-6)
+        kw = {"local_search": True}
+    elif how == "shedding":
+        kw["max_open_bytes"] = 2**20
+    seen = []
+
+    class Rec(Callbacks):  # progress reports and those of each new incumbent
+        def on_progress(self, progress):
+            seen.append(progress)
+
+        def on_incumbent(self, cost, progress):
+            seen.append(progress)
+
+    r = solve(inst, callbacks=Rec(), **kw)
+    lbs = [p.lower_bound for p in seen]
+    assert len(lbs) > 2
+    assert all(a <= b + 1e-9 * max(1.0, abs(b)) for a, b in zip(lbs, lbs[1:])), lbs
+    assert max(lbs) <= opt + 1e-9 * opt
+    assert all(x.elapsed_s <= y.elapsed_s for x, y in zip(seen, seen[1:]))
+    assert r.lower_bound <= opt + 1e-9 * opt <= r.best.cost + 2e-9 * opt
