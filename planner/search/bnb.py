@@ -544,6 +544,14 @@ class BranchAndBound:
                 drop(node)
             settle(node)
 
+        def discard(node: _Node) -> None:
+            """A node leaving the open list unexpanded (pruned, dead, or met
+            again after its expansion): its times go unless a dominance list
+            compares them or its children are rebuilt from them."""
+            settle(node)
+            if not (node.expanded or node.in_dom):
+                drop(node)
+
         def restore(node: _Node) -> None:
             """The exact times of an open node about to be expanded; it keeps
             them from now on (its children are rebuilt from them)."""
@@ -718,9 +726,7 @@ class BranchAndBound:
                 # complete plans (incumbents) come early on large problems
                 node, diving = diving, None
                 if node.dead or node.expanded or node.bound > threshold():
-                    settle(node)
-                    if not (node.expanded or node.in_dom):
-                        drop(node)
+                    discard(node)
                     continue
             else:
                 b, _, k, node = heapq.heappop(open_heap)
@@ -728,18 +734,14 @@ class BranchAndBound:
                     continue
                 if b > threshold():
                     self.stats_pruned += 1
-                    settle(node)
-                    if not node.in_dom:
-                        drop(node)
+                    discard(node)
                     continue
                 if dp_from is not None and k < dp_from and self.dp is not None:
                     # made before the DP bound: bound it again, back in line
                     v = self.dp.value(node.loc, node.picked, node.placed, node.accrued)
                     if v > threshold():
                         self.stats_pruned += 1
-                        settle(node)
-                        if not node.in_dom:
-                            drop(node)
+                        discard(node)
                         continue
                     if v > b:
                         node.bound = v
