@@ -9,7 +9,7 @@ import numpy as np
 
 from ..plan import EPS, Action, Instance, evaluate
 from ..scenario import MAX_DEADLINE_S, Scenario
-from .bnb import MAX_OPEN_BYTES, BranchAndBound, greedy_plan
+from .bnb import MAX_OPEN_BYTES, BranchAndBound, greedy_plan, success_limits
 from .stop import (
     AnyOf,
     Callbacks,
@@ -81,7 +81,7 @@ def solve(problem: Instance | Scenario, *, time_limit: Optional[float] = None,
                            band_limit=div.band_limit, collect_band=collect_band,
                            incumbent_actions=greedy, incumbents=seeds, clock=clock)
     else:
-        result = _solve_with_local_search(inst, bnb, greedy, seeds, time_limit, node_limit,
+        result = _solve_with_local_search(inst, bnb, greedy, seeds, time_limit, criterion,
                                           stop, callbacks, collect_band, clock)
     if result.status == Status.INFEASIBLE and explain:
         budget = None if time_limit is None else max(0.05, time_limit - clock.elapsed())
@@ -144,7 +144,7 @@ class _Once(Callbacks):
 
 
 def _solve_with_local_search(inst: Instance, bnb: BranchAndBound, greedy, seeds, time_limit,
-                             node_limit, stop, callbacks, collect_band, clock) -> SolveResult:
+                             criterion, stop, callbacks, collect_band, clock) -> SolveResult:
     """The branch and bound, with the local search in an interlude after a
     short probe (most instances of up to a dozen goals are proven in it): the
     local search runs ``local_budget`` seconds from the greedy plan, every
@@ -154,18 +154,14 @@ def _solve_with_local_search(inst: Instance, bnb: BranchAndBound, greedy, seeds,
     div = inst.scenario.diversity
     cb = _Once(callbacks) if callbacks is not None else None
     probe = local_probe(inst, time_limit)
-    crit = [c for c in (stop, MaxRuntime(time_limit) if time_limit is not None else None,
-                        MaxNodes(node_limit) if node_limit is not None else None) if c is not None]
-    criterion = None if not crit else (crit[0] if len(crit) == 1 else AnyOf(*crit))
 
     def interlude(at: Progress) -> list:
         ls = _run_local_search(inst, greedy, time_limit, stop, cb, clock, at)
         return [] if ls.actions is None else [ls.actions]
 
-    result = bnb.solve(stop=criterion, callbacks=cb, band=div.band, band_limit=div.band_limit,
-                       collect_band=collect_band, incumbent_actions=greedy, incumbents=seeds,
-                       interlude=(probe, interlude), clock=clock)
-    return result
+    return bnb.solve(stop=criterion, callbacks=cb, band=div.band, band_limit=div.band_limit,
+                     collect_band=collect_band, incumbent_actions=greedy, incumbents=seeds,
+                     interlude=(probe, interlude), clock=clock)
 
 
 def _run_local_search(inst: Instance, greedy, time_limit, stop, callbacks: Optional[Callbacks],
@@ -174,7 +170,7 @@ def _run_local_search(inst: Instance, greedy, time_limit, stop, callbacks: Optio
     bound's node count and bound at the interlude (``at``)."""
     from .local import LocalSearch
 
-    def progress(cost: Optional[float], elapsed: float) -> Progress:
+    def progress(cost: Optional[float]) -> Progress:
         if at.incumbent is not None and (cost is None or cost > at.incumbent):
             cost = at.incumbent
         return replace(at, elapsed_s=clock.elapsed(), incumbent=cost,
@@ -182,13 +178,13 @@ def _run_local_search(inst: Instance, greedy, time_limit, stop, callbacks: Optio
 
     def on_improve(cost: float, actions, elapsed: float) -> None:
         if callbacks is not None:
-            pr = progress(cost, elapsed)
+            pr = progress(cost)
             callbacks.on_incumbent(float(cost), pr)
             callbacks.on_progress(pr)
 
     def on_progress(cost: Optional[float], elapsed: float) -> None:
         if callbacks is not None:
-            callbacks.on_progress(progress(cost, elapsed))
+            callbacks.on_progress(progress(cost))
 
     # from the greedy plan only: started from the probe's plan (better at
     # first) the descent ends in a worse basin (normal-20-0: +32 % at 20 s
@@ -240,7 +236,7 @@ def best_success_bounds(inst: Instance, goals: list[int]) -> list[float]:
     legs of each sample (an upper bound for any plan)."""
     if not goals:
         return []
-    Q = BranchAndBound(inst).Q[inst.start]  # the search's success limits, built once
+    Q = success_limits(inst)[inst.start]  # the search's success limits
     t0 = np.full(inst.n_samples, inst.start_time)
     rows = [g if inst.in_payload[g] else inst.n_goals + g for g in goals]
     return (np.count_nonzero(t0 <= Q[rows], axis=1) / inst.n_samples).tolist()

@@ -138,6 +138,23 @@ class _Band:
         return [(c, n) for c, _, n in items[: self.limit]]
 
 
+def success_limits(inst: Instance) -> np.ndarray:
+    """Q[c, row, s]: the latest time in sample s at which a robot standing
+    at location c can still deliver a goal in time, along the fastest chain
+    of legs (rows 0..G-1: the goal is carried; G..2G-1: still to be picked);
+    a success is only possible where t <= Q."""
+    G, N = inst.n_goals, inst.n_samples
+    L = inst.world.T_lb
+    il, de = inst.item_loc, inst.dest
+    D = inst.t_max[:, None] - inst.pick_s - inst.place_s - L[il, de]  # (G, N)
+    avail_ok = inst.avail[:, None] <= D
+    Q = np.empty((L.shape[0], 2 * G, N))
+    for c in range(L.shape[0]):
+        Q[c, :G] = inst.t_max[:, None] - inst.place_s - L[c, de]
+        Q[c, G:] = np.where(avail_ok, D - L[c, il], -np.inf)
+    return Q
+
+
 class BranchAndBound:
     def __init__(self, inst: Instance, max_open_bytes: int = MAX_OPEN_BYTES,
                  compact_from: int = COMPACT_FROM):
@@ -148,22 +165,10 @@ class BranchAndBound:
         self.G = G
         self.N = inst.n_samples
         w = inst.world
-        T, L = w.T, w.T_lb
-        self.T = T
+        self.T = w.T
         dist = w.dist
-        m = dist.shape[0]
         il, de = inst.item_loc, inst.dest
-        ps, pl = inst.pick_s, inst.place_s
-        # success of an open goal in sample s is only possible if the time t at
-        # the node satisfies t <= Q[c, G + g, s] (c: where the robot stands)
-        D = inst.t_max[:, None] - ps - pl - L[il, de]  # (G, N)
-        avail_ok = inst.avail[:, None] <= D
-        # one table: rows 0..G-1 for goals carried (Qplace), G..2G-1 for goals
-        # still to pick (Qpick), so that one comparison bounds them all
-        self.Q = np.empty((m, 2 * G, self.N))
-        for c in range(m):
-            self.Q[c, :G] = inst.t_max[:, None] - pl - L[c, de]
-            self.Q[c, G:] = np.where(avail_ok, D - L[c, il], -np.inf)
+        self.Q = success_limits(inst)
         self.Qmin = self.Q.min(axis=2).tolist()
         self.Qmax = self.Q.max(axis=2).tolist()
         skip = inst.must_skip
@@ -287,15 +292,17 @@ class BranchAndBound:
             sh = self.shares(loc, picked, placed)
             il, de = self.item_at, self.dest_at
         for g in self.allowed:
-            if (picked >> g) & 1:
-                if (placed >> g) & 1:
-                    continue
-                if tmax <= qmin[g]:
-                    p = 1.0
-                elif tmin > qmax[g]:
-                    p = 0.0
-                else:
-                    p = np.count_nonzero(t <= Qloc[g]) * inv_n
+            carried = (picked >> g) & 1
+            if carried and (placed >> g) & 1:
+                continue
+            r = g if carried else G + g
+            if tmax <= qmin[r]:
+                p = 1.0
+            elif tmin > qmax[r]:
+                p = 0.0
+            else:
+                p = np.count_nonzero(t <= Qloc[r]) * inv_n
+            if carried:
                 if p < ms[g]:
                     return None
                 d = rw[g] * self.place_lb_carried[g][loc]
@@ -303,13 +310,6 @@ class BranchAndBound:
                     d = max(d, sh[de[g]])
                 lb += skipc[g] * (1.0 - p) + d
             else:
-                r = G + g
-                if tmax <= qmin[r]:
-                    p = 1.0
-                elif tmin > qmax[r]:
-                    p = 0.0
-                else:
-                    p = np.count_nonzero(t <= Qloc[r]) * inv_n
                 if p < ms[g]:
                     if must[g]:
                         return None
@@ -574,7 +574,7 @@ class BranchAndBound:
             dominance entries of expanded nodes and the exact times of the
             open nodes' ancestors (more nodes, and longer replays from the
             root: never a wrong answer); then halve the open nodes again."""
-            nonlocal shed_lb, open_heap
+            nonlocal open_heap
             target = SHED_TO * self.max_open_bytes
             live = [e for e in open_heap if not (e[3].dead or e[3].expanded)]
             live.sort(key=lambda e: (e[0], -e[1], e[2]))

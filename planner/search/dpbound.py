@@ -32,8 +32,6 @@ a short while), where it costs a fraction of a second.
 
 from __future__ import annotations
 
-from typing import Optional
-
 import numpy as np
 
 from ..plan import EPS, Instance
@@ -111,11 +109,8 @@ class DPBound:
 
     @staticmethod
     def fits(inst: Instance) -> bool:
-        n = int(np.count_nonzero(~inst.must_skip))
-        if n > MAX_GOALS:
-            return False
-        locs = len({int(inst.start)} | set(inst.dest.tolist()) | set(inst.item_loc.tolist()))
-        return 3 ** n * locs <= MAX_CELLS
+        n, locs = _size(inst)
+        return n <= MAX_GOALS and 3 ** n * locs <= MAX_CELLS
 
     def index(self, picked: int, placed: int) -> int:
         """The state's row: digit 2 for open goals, 1 for carried ones."""
@@ -133,13 +128,14 @@ class DPBound:
 NS_PER_CELL_GOAL = 10.0  # measured build time: about 9 ns per state, location and goal
 
 
+def _size(inst: Instance) -> tuple[int, int]:
+    """Goals in the table (not must-skip) and locations (at most: all the
+    goals' items and destinations, and the start)."""
+    n = int(np.count_nonzero(~inst.must_skip))
+    return n, len({int(inst.start)} | set(inst.dest.tolist()) | set(inst.item_loc.tolist()))
+
+
 def build_seconds(inst: Instance) -> float:
     """The table's estimated build time."""
-    n = int(np.count_nonzero(~inst.must_skip))
-    locs = len({int(inst.start)} | set(inst.dest.tolist()) | set(inst.item_loc.tolist()))
+    n, locs = _size(inst)
     return 3 ** n * locs * max(1, n) * NS_PER_CELL_GOAL * 1e-9
-
-
-def build(inst: Instance, Q: np.ndarray) -> Optional[DPBound]:
-    """The table, when it fits (``MAX_GOALS``, ``MAX_CELLS``); else None."""
-    return DPBound(inst, Q) if DPBound.fits(inst) else None

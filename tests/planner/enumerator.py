@@ -86,23 +86,21 @@ class Rules:
         return np.count_nonzero(arrival <= self.goals[g].t_max) / self.N
 
 
-def enumerate_plans(scenario: Scenario, world) -> Enumerated:
-    R = Rules(scenario, world)
+def _walk(R: Rules, at_node=None, after_node=None) -> float:
+    """Every node of the enumeration tree, depth first.  ``at_node(t, order,
+    acts, cost)`` on reaching a node (``cost``: its cost as a feasible
+    complete plan, inf if it is not one); ``after_node(l, t, picked, placed,
+    accrued, best)`` after its subtree, with the least such cost at or below
+    the node.  Returns that least cost for the root."""
     G = len(R.goals)
-    best = [np.inf, None]
-    plans: dict[tuple[str, ...], float] = {}
-    count = [0]
 
-    def visit(l, t, picked, placed, order, human, robot, acts):
-        count[0] += 1
+    def visit(l, t, picked, placed, order, human, robot, acts) -> float:
         load = sum(1 for g in range(G) if picked[g] and not placed[g])
+        best = np.inf
         if load == 0 and all(placed[g] or not R.must[g] for g in range(G)):
-            cost = robot + human + sum(R.skip_cost[g] for g in range(G) if not placed[g])
-            key = tuple(R.ids[g] for g in order)
-            if cost < plans.get(key, np.inf):
-                plans[key] = cost
-            if cost < best[0] - 1e-12:
-                best[0], best[1] = cost, list(acts)
+            best = robot + human + sum(R.skip_cost[g] for g in range(G) if not placed[g])
+        if at_node is not None:
+            at_node(t, order, acts, best)
         for g in range(G):
             if R.skip[g]:
                 continue
@@ -113,17 +111,42 @@ def enumerate_plans(scenario: Scenario, world) -> Enumerated:
                     continue
                 placed2 = list(placed)
                 placed2[g] = True
-                visit(there, tn, picked, placed2, order + [g],
-                      human + R.skip_cost[g] * (1 - P), robot + R.metre_cost[g] * R.dist[l, there],
-                      acts + [("place", R.ids[g])])
+                best = min(best, visit(there, tn, picked, placed2, order + [g],
+                                       human + R.skip_cost[g] * (1 - P),
+                                       robot + R.metre_cost[g] * R.dist[l, there],
+                                       acts + [("place", R.ids[g])]))
             elif not picked[g] and load < R.capacity:
                 there, tn = R.pick(l, t, g)
                 picked2 = list(picked)
                 picked2[g] = True
-                visit(there, tn, picked2, placed, order, human,
-                      robot + R.metre_cost[g] * R.dist[l, there], acts + [("pick", R.ids[g])])
+                best = min(best, visit(there, tn, picked2, placed, order, human,
+                                       robot + R.metre_cost[g] * R.dist[l, there],
+                                       acts + [("pick", R.ids[g])]))
+        if after_node is not None:
+            after_node(l, t, picked, placed, human + robot, best)
+        return best
 
-    visit(R.start, np.full(R.N, R.start_time), list(R.in_payload), [False] * G, [], 0.0, 0.0, [])
+    return visit(R.start, np.full(R.N, R.start_time), list(R.in_payload), [False] * G, [],
+                 0.0, 0.0, [])
+
+
+def enumerate_plans(scenario: Scenario, world) -> Enumerated:
+    R = Rules(scenario, world)
+    best = [np.inf, None]
+    plans: dict[tuple[str, ...], float] = {}
+    count = [0]
+
+    def at_node(t, order, acts, cost) -> None:
+        count[0] += 1
+        if not np.isfinite(cost):
+            return
+        key = tuple(R.ids[g] for g in order)
+        if cost < plans.get(key, np.inf):
+            plans[key] = cost
+        if cost < best[0] - 1e-12:
+            best[0], best[1] = cost, list(acts)
+
+    _walk(R, at_node=at_node)
     return Enumerated(best[0], best[1], plans, count[0])
 
 
@@ -197,37 +220,13 @@ def subtree_optima(scenario: Scenario, world) -> list[Subtree]:
     the true optimum of its sub-problem: what a lower bound at that node may
     never exceed."""
     R = Rules(scenario, world)
-    G = len(R.goals)
     out: list[Subtree] = []
 
     def bits(flags) -> int:
-        return sum(1 << g for g in range(G) if flags[g])
+        return sum(1 << g for g, f in enumerate(flags) if f)
 
-    def visit(l, t, picked, placed, human, robot) -> float:
-        load = sum(1 for g in range(G) if picked[g] and not placed[g])
-        best = np.inf
-        if load == 0 and all(placed[g] or not R.must[g] for g in range(G)):
-            best = robot + human + sum(R.skip_cost[g] for g in range(G) if not placed[g])
-        for g in range(G):
-            if R.skip[g]:
-                continue
-            if picked[g] and not placed[g]:
-                there, tn = R.place(l, t, g)
-                P = R.success(tn, g)
-                if P < R.min_success[g] - MIN_TOL:
-                    continue
-                placed2 = list(placed)
-                placed2[g] = True
-                best = min(best, visit(there, tn, picked, placed2, human + R.skip_cost[g] * (1 - P),
-                                       robot + R.metre_cost[g] * R.dist[l, there]))
-            elif not picked[g] and load < R.capacity:
-                there, tn = R.pick(l, t, g)
-                picked2 = list(picked)
-                picked2[g] = True
-                best = min(best, visit(there, tn, picked2, placed, human,
-                                       robot + R.metre_cost[g] * R.dist[l, there]))
-        out.append(Subtree(l, t, bits(picked), bits(placed), human + robot, best))
-        return best
+    def after_node(l, t, picked, placed, accrued, best) -> None:
+        out.append(Subtree(l, t, bits(picked), bits(placed), accrued, best))
 
-    visit(R.start, np.full(R.N, R.start_time), list(R.in_payload), [False] * G, 0.0, 0.0)
+    _walk(R, after_node=after_node)
     return out

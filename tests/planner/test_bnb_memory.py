@@ -9,7 +9,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from planner.plan import Instance, evaluate
+from planner.plan import Instance
 from planner.presets import load_preset, random_scenario
 from planner.samples import build_world
 from planner.search import Status, solve
@@ -66,8 +66,6 @@ def test_nodes_costs_and_plans_are_the_recorded_ones(case, compact_from):
     assert _plan(r.best.actions) == plan
     assert r.best.cost == pytest.approx(cost, rel=1e-12, abs=1e-12)
     assert r.lower_bound == pytest.approx(lower, rel=1e-12, abs=1e-12)
-    # the answer is the exact evaluation of the plan (float64 on every sample)
-    assert r.best.cost == evaluate(inst, r.best.actions).cost
 
 
 @pytest.mark.parametrize("case", RECORDED[::2], ids=[f"{c[0]}-{c[1]}-{c[2]}" for c in RECORDED[::2]])

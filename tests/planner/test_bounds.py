@@ -64,20 +64,14 @@ def build(which: str, k: int):
     return sc, Instance.build(sc)
 
 
-def check(bnb: BranchAndBound, nodes) -> tuple[int, float]:
-    """Asserts admissibility at every node; returns how many nodes have a
-    feasible plan below them and the largest bound / optimum among them."""
-    tight, n = 0.0, 0
+def check(bnb: BranchAndBound, nodes) -> None:
+    """Asserts admissibility at every node with a feasible plan below it."""
     for nd in nodes:
         b = bnb.bound(nd.loc, nd.t, nd.picked, nd.placed, nd.accrued)
         if not np.isfinite(nd.best):
             continue
-        n += 1
         assert b is not None, f"bound says infeasible below a node with a plan of cost {nd.best}"
         assert b <= nd.best + 1e-9 * max(1.0, abs(nd.best)), (b, nd.best)
-        if nd.best > 1e-9:
-            tight = max(tight, b / nd.best)
-    return n, tight
 
 
 @pytest.mark.parametrize("which,k", INSTANCES)
