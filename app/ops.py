@@ -83,8 +83,9 @@ _ACCESS_FIELDS = ("client", "method", "path", "http_version", "status")
 
 
 def _ts(created: float) -> str:
-    return (datetime.fromtimestamp(created, timezone.utc)
-            .isoformat(timespec="milliseconds").replace("+00:00", "Z"))
+    from .db import rfc3339
+
+    return rfc3339(datetime.fromtimestamp(created, timezone.utc))
 
 
 class JsonFormatter(logging.Formatter):
@@ -271,6 +272,7 @@ class DatabaseCollector:
         from sqlalchemy import func, select
 
         from .jobs.models import JOB_STATUSES, Job
+        from .jobs.service import TERMINAL
 
         window_s = float(self.settings.metrics_job_window_s)
         since = datetime.now(timezone.utc) - timedelta(seconds=window_s)
@@ -278,7 +280,7 @@ class DatabaseCollector:
             counts = dict(conn.execute(select(Job.status, func.count()).group_by(Job.status)
                                        ).all())
             runs = conn.execute(select(Job.status, Job.started_at, Job.finished_at)
-                                .where(Job.status.in_(("succeeded", "failed", "cancelled")),
+                                .where(Job.status.in_(TERMINAL),
                                        Job.finished_at >= since,
                                        Job.started_at.is_not(None))).all()
         jobs = GaugeMetricFamily("fetchwise_jobs", "jobs in the job table by status",
@@ -292,7 +294,7 @@ class DatabaseCollector:
             f"finished in the last {window_s:g} s, by status; read from the job table at "
             f"scrape time (a gauge histogram: it also falls as jobs leave the window)",
             labels=["status"])
-        for status in ("succeeded", "failed", "cancelled"):
+        for status in TERMINAL:
             durations = sorted(max(0.0, (f - s).total_seconds())
                                for st, s, f in runs if st == status)
             buckets, i = [], 0

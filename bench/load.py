@@ -31,7 +31,6 @@ import os
 import random
 import secrets
 import signal
-import socket
 import subprocess
 import sys
 import tempfile
@@ -44,6 +43,7 @@ import httpx
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from tables import f_num, table  # noqa: E402
+from api import free_port, pct  # noqa: E402  (bench/api.py)
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
@@ -53,17 +53,6 @@ PG_ADMIN = os.environ.get("FETCHWISE_TEST_PG", "postgresql://postgres@127.0.0.1:
 REDIS_URL = os.environ.get("FETCHWISE_TEST_REDIS", "redis://127.0.0.1:6379/0")
 REVISION_EVERY_S = 10.0
 READS = ("session", "review", "job", "sessions")
-
-
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
-def pct(xs: list[float], q: float) -> float:
-    xs = sorted(xs)
-    return xs[min(len(xs) - 1, int(round(q / 100 * (len(xs) - 1))))] if xs else float("nan")
 
 
 class Deployment:

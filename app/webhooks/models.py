@@ -14,7 +14,6 @@ from sqlalchemy.orm import Mapped, mapped_column
 from ..db import Base, UTCDateTime, utcnow
 
 EVENTS = ("approval", "job.failed")
-DELIVERY_STATUSES = ("queued", "delivering", "delivered", "failed")
 
 
 class Webhook(Base):

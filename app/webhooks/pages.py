@@ -18,16 +18,18 @@ router = APIRouter(include_in_schema=False)
 RECENT = 200  # deliveries shown
 
 
-def _delays(request: Request) -> str:
-    return ", ".join(f"{d:g}" for d in request.app.state.settings.webhook_retry_delays)
+def _page(request: Request, db, who, *, retried: Optional[int] = None,
+          error: Optional[str] = None, status_code: int = 200) -> Response:
+    ctx = service.overview(db=db, limit=RECENT)
+    delays = ", ".join(f"{d:g}" for d in request.app.state.settings.webhook_retry_delays)
+    ctx.update(retried=retried, error=error, recent=RECENT, delays=delays)
+    return render(request, "admin/webhooks.html", ctx, status_code=status_code, principal=who)
 
 
 @router.get("/admin/webhooks")
 def webhooks_page(request: Request, who: PageAdmin, db: SessionDep,
                   retried: Annotated[Optional[int], Query(ge=0, le=MAX_ID)] = None) -> Response:
-    ctx = service.overview(db=db, limit=RECENT)
-    ctx.update(retried=retried, error=None, recent=RECENT, delays=_delays(request))
-    return render(request, "admin/webhooks.html", ctx, principal=who)
+    return _page(request, db, who, retried=retried)
 
 
 @router.post("/admin/webhooks/deliveries/{delivery_id}/retry", dependencies=[Csrf])
@@ -38,7 +40,5 @@ def retry_delivery(request: Request, who: PageAdmin, db: SessionDep,
                                settings=request.app.state.settings)
     except Conflict as e:
         db.rollback()
-        ctx = service.overview(db=db, limit=RECENT)
-        ctx.update(retried=None, error=e.detail, recent=RECENT, delays=_delays(request))
-        return render(request, "admin/webhooks.html", ctx, status_code=409, principal=who)
+        return _page(request, db, who, error=e.detail, status_code=409)
     return redirect(f"/admin/webhooks?retried={delivery_id}")

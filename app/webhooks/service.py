@@ -78,18 +78,6 @@ def sign(secret: str, timestamp: int, body: bytes) -> str:
     return "sha256=" + mac.hexdigest()
 
 
-def verify(secret: str, timestamp: str, body: bytes, signature: str, *,
-           now: float, tolerance_s: float = 300) -> bool:
-    """What a receiver does (docs/api.md has the same as a standalone snippet)."""
-    try:
-        ts = int(timestamp)
-    except (TypeError, ValueError):
-        return False
-    if abs(now - ts) > tolerance_s:
-        return False
-    return hmac.compare_digest(sign(secret, ts, body), signature or "")
-
-
 # ---------------------------------------------------------------------------
 # Registering
 
@@ -438,20 +426,10 @@ def retry_delivery(*, db: Session, principal: Principal, delivery_id: int,
 
 def overview(*, db: Session, limit: int = 200) -> dict[str, Any]:
     """The admin's page: every webhook with its token's name, and the most
-    recent deliveries (newest first) with their webhook's URL."""
+    recent deliveries (newest first)."""
     hooks = db.execute(select(Webhook, Token.name).outerjoin(Token, Token.id == Webhook.token_id)
                        .order_by(Webhook.id)).all()
-    urls = {}
-    out_hooks = []
-    for hook, token_name in hooks:
-        d = webhook_dict(hook)
-        d["token_name"] = token_name
-        urls[hook.id] = hook.url
-        out_hooks.append(d)
-    deliveries = []
-    for row in db.scalars(select(WebhookDelivery).order_by(WebhookDelivery.id.desc())
-                          .limit(limit)):
-        d = delivery_dict(row)
-        d["url"] = urls.get(row.webhook_id)
-        deliveries.append(d)
+    out_hooks = [dict(webhook_dict(hook), token_name=token_name) for hook, token_name in hooks]
+    deliveries = [delivery_dict(row) for row in db.scalars(
+        select(WebhookDelivery).order_by(WebhookDelivery.id.desc()).limit(limit))]
     return {"webhooks": out_hooks, "deliveries": deliveries}

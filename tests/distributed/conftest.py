@@ -96,16 +96,11 @@ def pg_url(servers) -> Iterator[str]:
 @pytest.fixture
 def queue_name(servers) -> Iterator[str]:
     """A huey name of this test; its Redis keys are deleted at the end."""
-    import redis
-
     name = f"fwdist{secrets.token_hex(6)}"
     try:
         yield name
     finally:
-        r = redis.Redis.from_url(REDIS_URL)
-        keys = list(r.scan_iter(match=f"*{name}*", count=1000))
-        if keys:
-            r.delete(*keys)
+        delete_redis_keys(name)
 
 
 def redis_keys(name: str) -> list[str]:
