@@ -192,11 +192,15 @@ class LocalSearch:
             c = self.cost(seq)
             if c is not None and c < best_cost - 1e-12:
                 best_seq, best_cost = seq, c
+        stopped = None
         if best_seq is None:
-            best_seq, best_cost = self._repair()
+            try:
+                best_seq, best_cost = self._repair()
+            except _Stopped as e:  # the budget ran out while looking for a start
+                stopped = str(e)
         if best_seq is None:
             res.elapsed_s = clock.elapsed() - t_start
-            res.stopped_by = "infeasible start"
+            res.stopped_by = stopped or "infeasible start"
             return res
 
         def improved(c: float, seq: list[Coded]) -> None:

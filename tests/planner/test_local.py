@@ -279,3 +279,13 @@ def test_solve_cancel_inside_a_combined_criterion():
                   local_search=ls)
         assert r.status == Status.CANCELLED and r.stopped_by == "cancelled"
         assert r.best is not None and r.best.feasible
+
+
+def test_a_budget_that_runs_out_while_repairing_the_start_is_a_result():
+    # no feasible start plan (a required goal the greedy plan cannot place):
+    # the repair is cut short by the time limit; a result, not an exception
+    from .test_resolves import _infeasible_twelve
+
+    inst = Instance.build(_infeasible_twelve())
+    r = LocalSearch(inst).run([greedy_plan(inst)], time_limit=1e-9)
+    assert r.actions is None and r.stopped_by == "time"
