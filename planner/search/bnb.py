@@ -188,6 +188,7 @@ class BranchAndBound:
         self.place_lb_carried = np.minimum(dist[:, de].T, splace[:, None]).tolist()  # [g][loc]
         self.place_lb_open = np.minimum(dist[il, de], splace).tolist()  # [g]
         self.skipc = inst.skip_cost.tolist()
+        self.avail_wait = (inst.avail > inst.start_time).tolist()
         self.rw = inst.robot_weight.tolist()
         self.ms = (inst.min_success - EPS).tolist()
         self.must = inst.must_attempt.tolist()
@@ -857,7 +858,8 @@ class BranchAndBound:
         if kind == 0:
             i = int(inst.item_loc[g])
             tn = t + self.T[loc, i]  # in place below: the same arithmetic, fewer arrays
-            np.maximum(tn, inst.avail[g], out=tn)
+            if self.avail_wait[g]:  # else no operation: every time is at least the start's
+                np.maximum(tn, inst.avail[g], out=tn)
             tn += inst.pick_s
             return (i, picked | (1 << g), placed, load + 1, tn,
                     acc + self.rw[g] * self.dist[loc, i], (0, g), order)

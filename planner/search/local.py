@@ -73,6 +73,9 @@ class LocalSearch:
         self.il = [int(x) for x in inst.item_loc]
         self.de = [int(x) for x in inst.dest]
         self.avail = inst.avail.tolist()
+        # every time is at least the start time: an earlier item never waits
+        self.avail_wait = [a > inst.start_time for a in self.avail]
+        self.dl = self.dist.tolist()
         self.tmin = inst.t_min.tolist()
         self.tmax = inst.t_max.tolist()
         self.ps, self.pl = inst.pick_s, inst.place_s
@@ -143,16 +146,24 @@ class LocalSearch:
         return out
 
     def _act(self, loc, t, acc, kind, g):
+        # the branch and bound's _step, operation for operation (one new
+        # array, the rest in place); a wait for an item available no later
+        # than the start is no operation, and skipped
         if kind == 0:
             i = self.il[g]
-            tn = np.maximum(t + self.T[loc, i], self.avail[g]) + self.ps
-            return i, tn, acc + self.rw[g] * self.dist[loc, i]
+            tn = t + self.T[loc, i]
+            if self.avail_wait[g]:
+                np.maximum(tn, self.avail[g], out=tn)
+            tn += self.ps
+            return i, tn, acc + self.rw[g] * self.dl[loc][i]
         d = self.de[g]
-        tn = np.maximum(t + self.T[loc, d] + self.pl, self.tmin[g])
+        tn = t + self.T[loc, d]
+        tn += self.pl
+        np.maximum(tn, self.tmin[g], out=tn)
         P = np.count_nonzero(tn <= self.tmax[g]) / self.N
         if P < self.ms[g]:
             return d, None, acc
-        return d, tn, acc + self.skipc[g] * (1.0 - P) + self.rw[g] * self.dist[loc, d]
+        return d, tn, acc + self.skipc[g] * (1.0 - P) + self.rw[g] * self.dl[loc][d]
 
     def cost(self, seq: Sequence[Coded]) -> Optional[float]:
         """Exact cost of a plan (None: not valid or not feasible)."""
@@ -321,10 +332,9 @@ class LocalSearch:
 
     def _try(self, cur: list[Coded], prefix, cand: list[Coded], limit: float) -> Optional[float]:
         """Exact cost of cand if it is feasible and below limit (else None),
-        run from its first action that differs from cur."""
+        run from its first action that differs from cur.  cand must be
+        valid (every move builds valid plans only)."""
         self._tick()
-        if not self.valid(cand):
-            return None
         p = 0
         m = min(len(cur), len(cand))
         while p < m and cur[p] == cand[p]:
@@ -333,15 +343,34 @@ class LocalSearch:
         for k, g in cand:
             if k == 1:
                 placed[g] = True
-        rest = self.base + sum(self.skipc[g] for g in self.allowed if not placed[g])
+        skipped = float(sum(self.skipc[g] for g in self.allowed if not placed[g]))
+        rest = self.base + skipped
         if rest > limit:
             return None
         loc, t, acc = prefix[p]
+        # the robot distance still to come is known without the samples:
+        # costed first, a candidate too long to win is dropped before any
+        # time is computed (with a margin far above rounding, so that no
+        # candidate the exact check would keep is dropped)
+        il, de, rw, dl = self.il, self.de, self.rw, self.dl
+        todo = []
+        x = loc
         for kind, g in cand[p:]:
+            y = il[g] if kind == 0 else de[g]
+            todo.append(rw[g] * dl[x][y])
+            x = y
+        ahead = sum(todo)
+        margin = 1e-9 * max(1.0, abs(limit))
+        if acc + ahead + rest > limit + margin:
+            return None
+        for k, (kind, g) in enumerate(cand[p:]):
             loc, t, acc = self._act(loc, t, acc, kind, g)
-            if t is None or acc + rest > limit:
+            if t is None:
                 return None
-        c = acc + rest
+            ahead -= todo[k]
+            if acc + max(ahead, 0.0) + rest > limit + margin:
+                return None
+        c = acc + self.base + skipped  # complete_cost's sum, to the last bit
         return c if c < limit else None
 
     def _neighbours(self, cur: list[Coded]):

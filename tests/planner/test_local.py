@@ -142,6 +142,54 @@ def test_cost_function_matches_evaluate_on_random_plans():
     assert checked > 20
 
 
+def _bnb_cost(bb, seq):
+    """The branch and bound's own cost of a complete plan (its _step chain)."""
+    from planner.search.bnb import _Node
+    inst = bb.inst
+    picked = sum(1 << g for g in range(inst.n_goals) if inst.in_payload[g])
+    state = (inst.start, picked, 0, bin(picked).count("1"), np.full(inst.n_samples, inst.start_time),
+             0.0, None, ())
+    for kind, g in seq:
+        loc, picked, placed, load, t, acc, _, order = state
+        state = bb._step(loc, t, picked, placed, load, acc, order, kind, g)
+        if state is None:
+            return None
+    return bb.complete_cost(_Node(*state[:6], None, state[6], state[7], 0.0, 0))
+
+
+@pytest.mark.parametrize("k", [1, 4, 7, 10, 13])
+def test_costs_and_early_exits_are_those_of_the_branch_and_bound(k):
+    """The local search's cost of a plan is the branch and bound's to the
+    last bit, and a candidate tried against a limit comes back exactly when
+    its full cost is below the limit (the early exits on distance and on
+    time never drop a winner), on instances with items available late."""
+    from planner.search.bnb import BranchAndBound
+
+    inst = Instance.build(instance(k))
+    ls, bb = LocalSearch(inst, seed=k), BranchAndBound(inst)
+    ls._clock, ls._stop, ls._deadline, ls._next_check = None, None, None, 10**9
+    rng = np.random.default_rng(k)
+    best = _run(inst, rounds=5).actions
+    starts = [best] + [p for p in (ls._perturb(best) for _ in range(8)) if ls.cost(p) is not None]
+    tried = kept = 0
+    for cur in starts:
+        prefix = ls.states(cur)
+        for cand in ls._neighbours(cur):
+            c = ls.cost(cand)
+            ref = _bnb_cost(bb, cand)
+            assert (c is None) == (ref is None or not ls.valid(cand))
+            if c is None:
+                assert ls._try(cur, prefix, cand, np.inf) is None
+                continue
+            assert c == ref
+            for limit in (c * (1 + rng.uniform(-0.05, 0.05)), c + 1e-7, c, np.nextafter(c, np.inf)):
+                got = ls._try(cur, prefix, cand, limit)
+                assert got == (c if c < limit else None), (cand, c, limit, got)
+                tried += 1
+                kept += got is not None
+    assert tried > 40 and 0 < kept < tried
+
+
 def test_capacity_one_never_carries_two():
     doc = random_document(6, seed=4, samples=120, capacity=1, minutes_per_goal=3.0)
     inst = Instance.build(parse_scenario(doc))
