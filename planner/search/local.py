@@ -21,8 +21,10 @@ back to the best plan after a run of rounds without improvement.
 
 Incremental evaluation: the time vectors after every prefix of the current
 plan are kept, so a candidate is run only from its first changed action;
-a candidate is dropped as soon as the cost already final plus the skip cost
-of the goals it never places exceeds the cost to beat.
+a candidate is dropped as soon as the cost already final, plus the robot
+distance of its actions still to come (known without the samples, so it is
+counted before any time is computed), plus the skip cost of the goals it
+never places exceeds the cost to beat.
 
 Everything random comes from one ``random.Random(seed)``: the same inputs
 and the same number of rounds give the same plan.  The search stops at its
