@@ -51,6 +51,8 @@ SHED_TO = 0.6  # shedding at the memory limit goes down to this share of it
 DP_SHARE = 0.5  # the DP bound is kept when its root value is this share of the incumbent
 DP_AFTER_NODES = 2000  # a search still running after this many expansions builds the DP bound
 DP_NODES_PER_S = 5000  # expansions a second, to weigh the table's build time in expansions
+FULL_TABLE_BYTES = 256 * 2**20  # at most this much for the full-load rows (see _full_rows)
+FULL_EPS = 1e-7  # s: the full-load rows are widened by this (never tighter than exact)
 COMPACT_FROM = 256 * 2**20  # beyond this many bytes of times, open nodes keep float32 copies
 _F32_UP = np.float32(np.inf)
 _F32_DOWN = np.float32(-np.inf)
@@ -202,6 +204,10 @@ class BranchAndBound:
         self.dp = None
         self.use_dp = True
         self.dp_after_nodes = DP_AFTER_NODES
+        # the full-load bound (see _full_rows)
+        self.use_full = True
+        self.full_table: dict = {}
+        self.full_bytes = 0
         self.inv_n = 1.0 / self.N
         self.stats_dominated = 0
         self.stats_pruned = 0
@@ -292,12 +298,28 @@ class BranchAndBound:
         if self.use_shares:
             sh = self.shares(loc, picked, placed)
             il, de = self.item_at, self.dest_at
+        full = None
+        if self.use_full:
+            carrying = picked & ~placed
+            if carrying.bit_count() >= self.inst.capacity:
+                # no goal can be picked before a carried one is placed
+                full = self._full_rows(loc, carrying)
+                if full is not None:
+                    fQ, fmin, fmax = full
         for g in self.allowed:
             carried = (picked >> g) & 1
             if carried and (placed >> g) & 1:
                 continue
             r = g if carried else G + g
-            if tmax <= qmin[r]:
+            if full is not None and not carried:
+                # its pick comes after the place of a carried goal
+                if tmax <= fmin[g]:
+                    p = 1.0
+                elif tmin > fmax[g]:
+                    p = 0.0
+                else:
+                    p = np.count_nonzero(t <= fQ[g]) * inv_n
+            elif tmax <= qmin[r]:
                 p = 1.0
             elif tmin > qmax[r]:
                 p = 0.0
@@ -331,6 +353,39 @@ class BranchAndBound:
             if v > lb:
                 return v
         return lb
+
+    def _full_rows(self, loc: int, carrying: int):
+        """For a robot at loc carrying the goals of mask ``carrying``, with no
+        room for more: per goal g still to be picked, the latest time in each
+        sample at which placing one of the carried goals first (waiting for
+        its t_min if early) and then fetching g can still deliver g in time,
+        along the fastest legs (widened by FULL_EPS: never tighter than
+        exact), with each row's least and greatest.  A full robot must place
+        one of its goals before any pick, and whatever it does in between
+        only delays it, so an open goal succeeds in a sample only where the
+        node's time is at most its row.  Made on first use; None once the
+        table is full (the per-goal rows apply)."""
+        key = (loc, carrying)
+        e = self.full_table.get(key)
+        if e is not None or self.full_bytes >= FULL_TABLE_BYTES:
+            return e
+        inst = self.inst
+        L = inst.world.T_lb
+        il = inst.item_loc
+        D = self.Q[il, self.G + np.arange(self.G)]  # (G, N) latest time at g's item
+        F = None
+        for c in range(self.G):
+            if not carrying >> c & 1:
+                continue
+            d = self.dest_at[c]
+            a = L[loc, d] + inst.place_s  # (N,) c's place ends at max(t + a, t_min(c))
+            leg = L[d][il]  # (G, N) from c's destination to g's item
+            Fc = np.where(inst.t_min[c] + leg <= D, D - a - leg + FULL_EPS, -np.inf)
+            F = Fc if F is None else np.maximum(F, Fc)
+        e = (F, F.min(axis=1).tolist(), F.max(axis=1).tolist())
+        self.full_table[key] = e
+        self.full_bytes += F.nbytes
+        return e
 
     def complete_cost(self, node: _Node) -> Optional[float]:
         """Cost of the node as a complete plan (the rest skipped), if valid."""

@@ -5,9 +5,11 @@ says "nothing feasible below" only where the enumeration finds nothing.
 
 Each bound is tested on its own and together: the per-goal bound (success
 as if served next, own leg distances) alone, with the shared-location
-distance shares (``BranchAndBound.use_shares``), the time-free
-dynamic-programming table (``planner.search.dpbound``) alone, and all of
-them as the search combines them."""
+distance shares (``BranchAndBound.use_shares``), with the full-load rows
+(``BranchAndBound.use_full``: a robot with no room places a carried goal
+before any pick), the time-free dynamic-programming table
+(``planner.search.dpbound``) alone, and all of them as the search combines
+them."""
 
 from __future__ import annotations
 
@@ -80,11 +82,13 @@ def test_bounds_never_exceed_the_subtree_optimum(which, k):
     nodes = subtree_optima(sc, inst.world)
     for shares in (False, True):
         for dp in (False, True):
-            bnb = BranchAndBound(inst)
-            bnb.use_shares = shares and bnb.use_shares
-            if dp:
-                bnb.dp = DPBound(inst, bnb.Q)
-            check(bnb, nodes)
+            for full in (False, True):
+                bnb = BranchAndBound(inst)
+                bnb.use_shares = shares and bnb.use_shares
+                bnb.use_full = full
+                if dp:
+                    bnb.dp = DPBound(inst, bnb.Q)
+                check(bnb, nodes)
     table = DPBound(inst, BranchAndBound(inst).Q)
     for nd in nodes:  # the table alone
         v = table.value(nd.loc, nd.picked, nd.placed, nd.accrued)
@@ -112,6 +116,34 @@ def test_the_shared_location_bound_is_exercised_and_raises_bounds():
             if nd.best > 1e-9:
                 best_tight = max(best_tight, b / nd.best)
     assert raised >= total // 10, (raised, total)
+    assert best_tight > 0.999
+
+
+def test_the_full_load_bound_is_exercised_and_raises_bounds():
+    # a robot with no room left must place a carried goal before any pick:
+    # the goals still to be picked succeed less often than if served next.
+    # It raises the bound at many full-load nodes and reaches the optimum at
+    # some, so a wrong row would fail the test above
+    raised = total = 0
+    best_tight = 0.0
+    for which, k in INSTANCES:
+        sc, inst = build(which, k)
+        on = BranchAndBound(inst)
+        off = BranchAndBound(inst)
+        off.use_full = False
+        for nd in subtree_optima(sc, inst.world):
+            if not np.isfinite(nd.best) or (nd.picked & ~nd.placed).bit_count() < inst.capacity \
+                    or nd.picked | nd.placed == (1 << inst.n_goals) - 1:
+                continue
+            a = off.bound(nd.loc, nd.t, nd.picked, nd.placed, nd.accrued)
+            b = on.bound(nd.loc, nd.t, nd.picked, nd.placed, nd.accrued)
+            assert b is None or a is not None and b >= a - 1e-9 * max(1.0, a)
+            raised += b is None or b > a + 1e-9
+            total += 1
+            if b is not None and nd.best > 1e-9:
+                best_tight = max(best_tight, b / nd.best)
+    print(f"full-load bound above the per-goal bound at {raised} of {total} full-load nodes")
+    assert raised >= total // 20, (raised, total)
     assert best_tight > 0.999
 
 
