@@ -97,8 +97,8 @@ LOCAL_MAX_S = 3.0  # at most this long
 LOCAL_NO_LIMIT_S = 1.0  # without a time limit
 # from this many goals the branch and bound seldom proves anything in its
 # probe, and the local search needs longer (20 goals, from the greedy plan:
-# within 1 % of the best known plan after 0.4-4.0 s of solve()): a short
-# probe, a longer local search
+# within 1 % of the best known plan after 0.4-4.0 s of solve() on five of six
+# rows, 11 s on the sixth): a short probe, a longer local search
 LOCAL_BIG_GOALS = 16
 LOCAL_BIG_PROBE_S = 0.1
 LOCAL_BIG_MAX_S = 8.0
