@@ -182,3 +182,21 @@ def test_search_with_the_dp_bound_from_the_start_is_exact(monkeypatch, k):
     assert got.status == ref.status
     if ref.status == Status.OPTIMAL:
         assert got.best.cost == pytest.approx(ref.best.cost, rel=1e-9, abs=1e-9)
+
+
+@pytest.mark.parametrize("k", CASES[::3])
+def test_search_with_the_full_load_table_at_its_limit_is_exact(monkeypatch, k):
+    # once the full-load rows reach their byte limit the plain rows apply to
+    # new (location, carried set) keys: the same optimum as without them
+    sc = small_instance(k)
+    inst = Instance.build(sc)
+    off = BranchAndBound(inst)
+    off.use_full = False
+    ref = off.solve()
+    monkeypatch.setattr(bnb_module, "FULL_TABLE_BYTES", 1)  # one table entry, then none
+    capped = BranchAndBound(inst)
+    got = capped.solve()
+    assert len(capped.full_table) <= 1
+    assert got.status == ref.status
+    if ref.status == Status.OPTIMAL:
+        assert got.best.cost == pytest.approx(ref.best.cost, rel=1e-9, abs=1e-9)
