@@ -91,17 +91,20 @@ def test_progress_is_reported_at_least_twice_a_second():
     class Rec(Callbacks):
         def on_progress(self, p):
             stamps.append((p.elapsed_s, p.nodes, p.incumbent, p.lower_bound))
-            cpu.append(time.process_time())
+            cpu.append(time.thread_time())
 
-    cpu0 = time.process_time()
+    cpu0 = time.thread_time()
     r = solve(inst, callbacks=Rec(), time_limit=1.6)
-    cpu_end = time.process_time()
+    cpu_end = time.thread_time()
     times = [s[0] for s in stamps]
     # the search reports every 0.25 s of wall time.  The gaps are measured in
-    # this process's CPU time, which stands still while a loaded 2-core CI
-    # machine runs something else (a wall-clock gap then says nothing about
-    # the search); a silent phase, the defect this guards against, burns
-    # CPU for seconds without a report
+    # the CPU time of this thread, which runs the search and its callbacks:
+    # it stands still while a loaded 2-core CI machine runs something else
+    # (a wall-clock gap then says nothing about the search), and unlike the
+    # process's CPU time it does not count other threads of the test worker
+    # (a 0.77 s gap of process CPU time was seen once in a full CI run and
+    # not again alone or beside the other planner tests); a silent phase,
+    # the defect this guards against, burns CPU for seconds without a report
     assert len(times) >= 3
     assert cpu[0] - cpu0 < 0.5
     assert max(np.diff(cpu)) <= SLACK_S
