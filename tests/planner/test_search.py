@@ -84,31 +84,39 @@ SLACK_S = 0.75  # twice a second, plus scheduling noise
 
 def test_progress_is_reported_at_least_twice_a_second():
     inst = Instance.build(random_scenario(15, 1, samples=1000, minutes_per_goal=3.0))
-    stamps = []
 
-    cpu = []
+    def run():
+        stamps, cpu = [], []
 
-    class Rec(Callbacks):
-        def on_progress(self, p):
-            stamps.append((p.elapsed_s, p.nodes, p.incumbent, p.lower_bound))
-            cpu.append(time.thread_time())
+        class Rec(Callbacks):
+            def on_progress(self, p):
+                stamps.append((p.elapsed_s, p.nodes, p.incumbent, p.lower_bound))
+                cpu.append(time.thread_time())
 
-    cpu0 = time.thread_time()
-    r = solve(inst, callbacks=Rec(), time_limit=1.6)
-    cpu_end = time.thread_time()
-    times = [s[0] for s in stamps]
+        cpu0 = time.thread_time()
+        solve(inst, callbacks=Rec(), time_limit=1.6)
+        cpu_end = time.thread_time()
+        gaps = [cpu[0] - cpu0] + list(np.diff(cpu)) + [cpu_end - cpu[-1]] if cpu else [np.inf]
+        return stamps, gaps
+
     # the search reports every 0.25 s of wall time.  The gaps are measured in
     # the CPU time of this thread, which runs the search and its callbacks:
     # it stands still while a loaded 2-core CI machine runs something else
-    # (a wall-clock gap then says nothing about the search), and unlike the
-    # process's CPU time it does not count other threads of the test worker
-    # (a 0.77 s gap of process CPU time was seen once in a full CI run and
-    # not again alone or beside the other planner tests); a silent phase,
-    # the defect this guards against, burns CPU for seconds without a report
-    assert len(times) >= 3
-    assert cpu[0] - cpu0 < 0.5
-    assert max(np.diff(cpu)) <= SLACK_S
-    assert cpu_end - cpu[-1] <= SLACK_S
+    # (a wall-clock gap then says nothing about the search).  On this shared
+    # host a full CI run still showed, twice, one gap of 0.8-0.9 s of the
+    # thread's CPU time that neither alone nor beside CPU and memory hogs
+    # ever came back (at most 0.25 s); the likeliest cause is time the host
+    # took from this virtual machine counted as the thread's (not proven).
+    # A silent phase, the defect this guards
+    # against, is in the code and shows in every run, so the search gets
+    # three tries to report without a gap
+    for attempt in range(3):
+        stamps, gaps = run()
+        if max(gaps) <= SLACK_S:
+            break
+    assert max(gaps) <= SLACK_S, gaps
+    assert len(stamps) >= 3
+    assert gaps[0] < 0.5
     nodes = [s[1] for s in stamps]
     assert nodes == sorted(nodes)
     inc = [s[2] for s in stamps if s[2] is not None]
