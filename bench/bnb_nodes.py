@@ -80,12 +80,28 @@ print(json.dumps({"nodes": r.nodes, "s": s, "cost": r.best.cost, "status": r.sta
 """
 
 
-def run_child(kind: str, n: int, seed: int, N: int, limit: float, path: str,
-              compact_from: Optional[int] = None) -> dict:
-    out = subprocess.run([sys.executable, "-c", CHILD, str(ROOT), kind, str(n), str(seed), str(N),
-                          str(limit), path, "-" if compact_from is None else str(compact_from)],
+def run_json(code: str, *args) -> dict:
+    """Run ``code`` in a fresh interpreter with the repository root and
+    ``args`` as its argv; its last line of output is a JSON object."""
+    out = subprocess.run([sys.executable, "-c", code, str(ROOT), *map(str, args)],
                          capture_output=True, text=True, check=True, cwd=ROOT)
     return json.loads(out.stdout.strip().splitlines()[-1])
+
+
+def base_file(rev: str, path: str) -> str:
+    """The file ``path`` at git revision ``rev``, written to a temporary file
+    (the caller unlinks it)."""
+    src = subprocess.run(["git", "show", f"{rev}:{path}"], cwd=ROOT,
+                         capture_output=True, text=True, check=True).stdout
+    with tempfile.NamedTemporaryFile("w", suffix="_" + Path(path).name, delete=False) as f:
+        f.write(src)
+    return f.name
+
+
+def run_child(kind: str, n: int, seed: int, N: int, limit: float, path: str,
+              compact_from: Optional[int] = None) -> dict:
+    return run_json(CHILD, kind, n, seed, N, limit, path,
+                    "-" if compact_from is None else compact_from)
 
 
 def main(argv: Optional[list[str]] = None) -> int:
@@ -102,16 +118,13 @@ def main(argv: Optional[list[str]] = None) -> int:
     args = p.parse_args(argv)
     rows = [r.split("-") for r in ("normal-10,wide-8" if args.quick else args.rows).split(",")]
     seeds = 1 if args.quick else args.seeds
-    src = subprocess.run(["git", "show", f"{args.base_rev}:planner/search/bnb.py"], cwd=ROOT,
-                         capture_output=True, text=True, check=True).stdout
-    with tempfile.NamedTemporaryFile("w", suffix="_bnb_base.py", delete=False) as f:
-        f.write(src)
+    base_path = base_file(args.base_rev, "planner/search/bnb.py")
     out = []
     for kind, n in rows:
         for seed in range(seeds):
             name = f"{kind}-{n}-{seed}"
             print(f"{name} ...", file=sys.stderr, flush=True)
-            base = run_child(kind, int(n), seed, args.samples, args.time_limit, f.name)
+            base = run_child(kind, int(n), seed, args.samples, args.time_limit, base_path)
             new = run_child(kind, int(n), seed, args.samples, args.time_limit, "-",
                             args.compact_from)
             same_cost = abs(base["cost"] - new["cost"]) <= 1e-9 * max(1.0, base["cost"])
@@ -124,7 +137,7 @@ def main(argv: Optional[list[str]] = None) -> int:
                         "yes" if same else "cut (time limit)"
                         if not base["status"] == new["status"] == "optimal"
                         else "same cost" if same_cost else "NO"])
-    Path(f.name).unlink()
+    Path(base_path).unlink()
     print(f"branch and bound A/B: base {args.base_rev} vs working tree, N = {args.samples}, "
           f"limit {args.time_limit:g} s, greedy incumbent, each run in its own process"
           + ("" if args.compact_from is None else f", new compact_from {args.compact_from}"))

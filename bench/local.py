@@ -20,16 +20,12 @@ A report, not a test: it always exits 0.
 from __future__ import annotations
 
 import argparse
-import json
-import subprocess
 import sys
-import tempfile
 from pathlib import Path
 from typing import Optional
 
+from bnb_nodes import base_file, run_json  # bench/bnb_nodes.py
 from tables import f_num, table  # bench/tables.py
-
-ROOT = Path(__file__).resolve().parent.parent
 
 CHILD = r"""
 import importlib.util, json, sys, time
@@ -60,9 +56,7 @@ print(json.dumps({"s": s, "evaluations": r.evaluations, "rounds": r.rounds, "cos
 
 
 def run_child(kind: str, n: int, seed: int, N: int, rounds: int, path: str) -> dict:
-    out = subprocess.run([sys.executable, "-c", CHILD, str(ROOT), kind, str(n), str(seed), str(N),
-                          str(rounds), path], capture_output=True, text=True, check=True, cwd=ROOT)
-    return json.loads(out.stdout.strip().splitlines()[-1])
+    return run_json(CHILD, kind, n, seed, N, rounds, path)
 
 
 def main(argv: Optional[list[str]] = None) -> int:
@@ -79,10 +73,7 @@ def main(argv: Optional[list[str]] = None) -> int:
     rows = [r.split("-") for r in ("normal-10,wide-10" if args.quick else args.rows).split(",")]
     seeds = 1 if args.quick else args.seeds
     rounds = 10 if args.quick else args.rounds
-    src = subprocess.run(["git", "show", f"{args.base_rev}:planner/search/local.py"], cwd=ROOT,
-                         capture_output=True, text=True, check=True).stdout
-    with tempfile.NamedTemporaryFile("w", suffix="_local_base.py", delete=False) as f:
-        f.write(src)
+    base_path = base_file(args.base_rev, "planner/search/local.py")
     out, ratios = [], []
     for kind, n in rows:
         for seed in range(seeds):
@@ -90,7 +81,7 @@ def main(argv: Optional[list[str]] = None) -> int:
             print(f"{name} ...", file=sys.stderr, flush=True)
             base = new = None
             for _ in range(max(1, args.repeat)):
-                b = run_child(kind, int(n), seed, args.samples, rounds, f.name)
+                b = run_child(kind, int(n), seed, args.samples, rounds, base_path)
                 w = run_child(kind, int(n), seed, args.samples, rounds, "-")
                 base = b if base is None or b["s"] < base["s"] else base
                 new = w if new is None or w["s"] < new["s"] else new
@@ -102,7 +93,7 @@ def main(argv: Optional[list[str]] = None) -> int:
                         f_num(base["s"] / new["s"], ".2f"),
                         f_num(new["evaluations"] / new["s"], ".0f"),
                         f_num(new["cost"], ".3f"), "yes" if same else "NO"])
-    Path(f.name).unlink()
+    Path(base_path).unlink()
     print(f"local search A/B: base {args.base_rev} vs working tree, N = {args.samples}, "
           f"{rounds} rounds from the greedy plan, each run in its own process, "
           f"fastest of {max(1, args.repeat)}")

@@ -208,6 +208,7 @@ class BranchAndBound:
         self.use_full = True
         self.full_table: dict = {}
         self.full_bytes = 0
+        self.full_D = None
         self.inv_n = 1.0 / self.N
         self.stats_dominated = 0
         self.stats_pruned = 0
@@ -310,21 +311,18 @@ class BranchAndBound:
             carried = (picked >> g) & 1
             if carried and (placed >> g) & 1:
                 continue
-            r = g if carried else G + g
             if full is not None and not carried:
                 # its pick comes after the place of a carried goal
-                if tmax <= fmin[g]:
-                    p = 1.0
-                elif tmin > fmax[g]:
-                    p = 0.0
-                else:
-                    p = np.count_nonzero(t <= fQ[g]) * inv_n
-            elif tmax <= qmin[r]:
+                row, lo, hi = fQ[g], fmin[g], fmax[g]
+            else:
+                r = g if carried else G + g
+                row, lo, hi = Qloc[r], qmin[r], qmax[r]
+            if tmax <= lo:
                 p = 1.0
-            elif tmin > qmax[r]:
+            elif tmin > hi:
                 p = 0.0
             else:
-                p = np.count_nonzero(t <= Qloc[r]) * inv_n
+                p = np.count_nonzero(t <= row) * inv_n
             if carried:
                 if p < ms[g]:
                     return None
@@ -372,7 +370,9 @@ class BranchAndBound:
         inst = self.inst
         L = inst.world.T_lb
         il = inst.item_loc
-        D = self.Q[il, self.G + np.arange(self.G)]  # (G, N) latest time at g's item
+        if self.full_D is None:  # (G, N) the latest time at g's item
+            self.full_D = self.Q[il, self.G + np.arange(self.G)]
+        D = self.full_D
         F = None
         for c in range(self.G):
             if not carrying >> c & 1:
