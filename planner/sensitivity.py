@@ -14,7 +14,6 @@ import os
 import signal
 import threading
 import weakref
-from collections import deque
 from concurrent.futures import Future, ProcessPoolExecutor
 from concurrent.futures import TimeoutError as FutureTimeout
 from concurrent.futures.process import BrokenProcessPool
@@ -35,15 +34,66 @@ REPORT_EVERY_S = 0.25  # progress while waiting for the pool: at least twice a s
 
 _WORKER_WORLD = None  # the world samples, set once per worker process
 _WORKER_CANCEL = None  # the pool's cancel event, set by the parent
+_WORKER_CLAIMS = None  # the pool's shared task counter (see _Claims)
+
+CLAIM_TIMEOUT_S = 1.0  # a claim waits this long for the counter's lock (its holder died)
 
 
-def _init_worker(world, cancel) -> None:
-    global _WORKER_WORLD, _WORKER_CANCEL
+def _init_worker(world, cancel, claims) -> None:
+    global _WORKER_WORLD, _WORKER_CANCEL, _WORKER_CLAIMS
     # Ctrl-C goes to the whole process group: the parent decides what it
     # means (it cancels through the event); a worker must not die of it
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     _WORKER_WORLD = world
     _WORKER_CANCEL = cancel
+    _WORKER_CLAIMS = claims
+
+
+class _Claims:
+    """The tasks of one run_tasks call, claimed one at a time from the front
+    of one list by every process (the pool's workers and the caller), through
+    a counter in shared memory: a process that finishes a task takes the next
+    at once, with no round trip through the caller's threads.  ``gen`` tells
+    the calls apart (a batch of an earlier call claims nothing of a later
+    one); ``done`` counts the tasks the workers have finished in this call."""
+
+    def __init__(self, ctx) -> None:
+        self.lock = ctx.Lock()
+        self.state = ctx.Array("q", 4, lock=False)  # gen, next, total, done
+
+    def start(self, total: int) -> Optional[int]:
+        """A new call of ``total`` tasks; its generation (None: lock lost)."""
+        if not self.lock.acquire(timeout=CLAIM_TIMEOUT_S):
+            return None
+        try:
+            st = self.state
+            st[0] += 1
+            st[1], st[2], st[3] = 0, total, 0
+            return int(st[0])
+        finally:
+            self.lock.release()
+
+    def claim(self, gen: int, finished: int = 0) -> Optional[int]:
+        """The next task's position (None: none left, another call's, or the
+        lock lost), counting ``finished`` tasks done by a worker first."""
+        if not self.lock.acquire(timeout=CLAIM_TIMEOUT_S):
+            return None
+        try:
+            st = self.state
+            if st[0] != gen:
+                return None
+            st[3] += finished
+            i = st[1]
+            if i >= st[2]:
+                return None
+            st[1] = i + 1
+            return int(i)
+        finally:
+            self.lock.release()
+
+    def done(self, gen: int) -> int:
+        st = self.state
+        return int(st[3]) if st[0] == gen else 0
 
 
 def _variant(inst: Instance, task: tuple) -> Instance:
@@ -72,11 +122,25 @@ def _run(task: tuple, inst: Instance, time_limit: Optional[float] = None,
                  explain=task[0] == "require", incumbents=seeds, local_search=False)
 
 
-def _run_in_worker(args: tuple) -> SolveResult:
-    scenario, task, time_limit = args
-    assert _WORKER_WORLD is not None
-    stop = Cancelled(_WORKER_CANCEL.is_set) if _WORKER_CANCEL is not None else None
-    return _run(task, Instance.build(scenario, _WORKER_WORLD), time_limit, stop)
+def _run_batch(args: tuple) -> dict[int, SolveResult]:
+    """A worker's share of a call: tasks claimed one after the other until
+    none is left (or the call is cancelled); their results by position."""
+    scenario, tasks, time_limit, gen = args
+    assert _WORKER_WORLD is not None and _WORKER_CLAIMS is not None
+    cancel = _WORKER_CANCEL
+    stop = Cancelled(cancel.is_set) if cancel is not None else None
+    inst = Instance.build(scenario, _WORKER_WORLD)
+    out: dict[int, SolveResult] = {}
+    finished = 0
+    while cancel is None or not cancel.is_set():
+        i = _WORKER_CLAIMS.claim(gen, finished)
+        if i is None:
+            break
+        out[i] = _run(tasks[i], inst, time_limit, stop)
+        finished = 1
+    else:
+        _WORKER_CLAIMS.claim(gen, finished)  # counted as done (claims nothing: cancelled)
+    return out
 
 
 class _Pool:
@@ -84,13 +148,15 @@ class _Pool:
     worker re-plans many revisions on the same samples, and a warm pool costs
     neither the start-up nor the first-touch slowness of new processes.  The
     world reaches the workers once, when they fork, with an event the parent
-    sets to cancel the tasks they are running."""
+    sets to cancel the tasks they are running and the shared task counter."""
 
     def __init__(self) -> None:
         self.executor: Optional[ProcessPoolExecutor] = None
         self.world_ref = None
         self.workers = 0
         self.cancel = None
+        self.claims: Optional[_Claims] = None
+        self.busy = threading.Lock()  # one call at a time uses the pool
 
     def get(self, world, workers: int) -> ProcessPoolExecutor:
         if (self.executor is not None and self.workers >= workers
@@ -100,9 +166,10 @@ class _Pool:
         self.close()
         ctx = multiprocessing.get_context("fork")
         self.cancel = ctx.Event()
+        self.claims = _Claims(ctx)
         self.executor = ProcessPoolExecutor(max_workers=workers, mp_context=ctx,
                                             initializer=_init_worker,
-                                            initargs=(world, self.cancel))
+                                            initargs=(world, self.cancel, self.claims))
         self.world_ref = weakref.ref(world)
         self.workers = workers
         return self.executor
@@ -132,11 +199,12 @@ def run_tasks(inst: Instance, tasks: Sequence[tuple], *, workers: Optional[int] 
               clock: Optional[Clock] = None,
               base: Optional[SolveResult] = None) -> list[SolveResult]:
     """Solve each variant, on ``workers`` processes in all (default: the
-    machine's cores): this one and a pool of ``workers - 1``.  Each pool
-    worker gets the next task from the front of the list the moment it
-    finishes one (a done-callback submits it); this process solves from the
-    back in the meantime, so no process idles while tasks are left.  The
-    results come back in the order of ``tasks``.
+    machine's cores): this one and a pool of ``workers - 1``.  The tasks
+    are taken likeliest longest first, one at a time, by every process from
+    a counter they share (see _Claims), so no process idles while a task is
+    left and the last tasks to start are the shortest.  The results come
+    back in the order of ``tasks``; a task whose worker died is solved here.
+    A second call while one runs (another thread) solves here alone.
 
     ``stop`` ends every re-solve, here and in the pool (a cancelled task
     returns its best plan so far, which its seeds guarantee); progress goes
@@ -146,12 +214,14 @@ def run_tasks(inst: Instance, tasks: Sequence[tuple], *, workers: Optional[int] 
         return []
     clock = clock or Clock()
     results: list[Optional[SolveResult]] = [None] * len(tasks)
-    futures: list[tuple[int, Future]] = []
     last = [clock.elapsed()]
+    gen: Optional[int] = None
+    claims: Optional[_Claims] = None
 
-    def done() -> int:  # derived, never counted from two threads
-        return sum(r is not None for r in results) + sum(
-            1 for i, f in futures if results[i] is None and f.done() and not f.exception())
+    mine, pooled = [0], [0]  # tasks solved here; results the pool returned
+
+    def done() -> int:  # the workers' count while they run, then what they returned
+        return mine[0] + (claims.done(gen) if gen is not None else pooled[0])
 
     def phase(i: int) -> str:
         return PHASES.get(tasks[i][0], tasks[i][0])
@@ -175,96 +245,80 @@ def run_tasks(inst: Instance, tasks: Sequence[tuple], *, workers: Optional[int] 
         cb = PhaseCallbacks(callbacks, phase(i), clock=clock, tasks_done=done(),
                             tasks_total=len(tasks)) if callbacks is not None else None
         results[i] = _run(tasks[i], inst, time_limit, stop, cb)
+        mine[0] += 1
         report(i)
 
     total = workers if workers is not None else (os.cpu_count() or 1)
-    if total <= 1 or len(tasks) == 1:
+    if total <= 1 or len(tasks) == 1 or not _POOL.busy.acquire(blocking=False):
         for i in range(len(tasks)):
             here(i)
         return results  # type: ignore[return-value]
 
-    def stopped() -> bool:
-        if stop is None:
-            return False
-        pr = Progress(nodes=0, elapsed_s=clock.elapsed(), incumbent=None, lower_bound=0.0,
-                      open_nodes=0)
-        if stop(pr):
-            cancel.set()
-        return cancel.is_set()
-
-    ex = _POOL.get(inst.world, total - 1)
-    cancel = _POOL.cancel
-    cancel.clear()
-    # likely longest first: a goal with an early deadline, relaxed or
-    # required, opens more of the search tree than a late one
-    deadline = {g.id: g.t_max for g in inst.scenario.goals}
-    queue = deque(sorted(range(len(tasks)), key=lambda i: (deadline.get(tasks[i][1], 0.0), i)))
-    cond = threading.Condition()
-    state = {"claimed": 0, "broken": False}  # claimed: taken for the pool, not yet submitted
-
-    def feed(_done: Optional[Future] = None) -> None:
-        with cond:
-            if state["broken"] or not queue or cancel.is_set():
-                return
-            i = queue.popleft()
-            state["claimed"] += 1
-        try:
-            f = ex.submit(_run_in_worker, (inst.scenario, tasks[i], time_limit))
-        except (BrokenProcessPool, RuntimeError):
-            with cond:
-                state["broken"] = True
-                queue.appendleft(i)
-                state["claimed"] -= 1
-                cond.notify_all()
-            return
-        with cond:
-            futures.append((i, f))
-            state["claimed"] -= 1
-            cond.notify_all()
-        f.add_done_callback(feed)
-
+    broken = False
     finished = False
+    cancel = None
     try:
-        if not stopped():
-            for _ in range(total - 1):
-                feed()
-        while not stopped():
-            with cond:
-                if not queue:
-                    break
-                i = queue.pop()
-            here(i)
-        with cond:  # no callback claims a task any more: what is left runs here
-            queue.clear()
-            cond.wait_for(lambda: state["claimed"] == 0)
-            pending = list(futures)
-        for i, f in pending:
+        ex = _POOL.get(inst.world, total - 1)
+        cancel, claims = _POOL.cancel, _POOL.claims
+        cancel.clear()
+
+        def stopped() -> bool:
+            if stop is None:
+                return False
+            pr = Progress(nodes=0, elapsed_s=clock.elapsed(), incumbent=None, lower_bound=0.0,
+                          open_nodes=0)
+            if stop(pr):
+                cancel.set()
+            return cancel.is_set()
+
+        # likely longest first: a goal with an early deadline, relaxed or
+        # required, opens more of the search tree than a late one
+        deadline = {g.id: g.t_max for g in inst.scenario.goals}
+        order = sorted(range(len(tasks)), key=lambda i: (deadline.get(tasks[i][1], 0.0), i))
+        gen = claims.start(len(order))
+        broken = gen is None  # the counter's lock was lost: a new pool next time
+        futures: list[Future] = []
+        if gen is not None and not stopped():
+            batch = (inst.scenario, [tasks[i] for i in order], time_limit, gen)
+            try:
+                futures = [ex.submit(_run_batch, batch) for _ in range(total - 1)]
+            except (BrokenProcessPool, RuntimeError):
+                broken = True
+        while gen is not None and not stopped():
+            k = claims.claim(gen)
+            if k is None:
+                break
+            here(order[k])
+        for f in futures:
             while True:
                 try:
-                    results[i] = f.result(timeout=REPORT_EVERY_S)
+                    for k, r in f.result(timeout=REPORT_EVERY_S).items():
+                        results[order[k]] = r
+                        pooled[0] += 1
                     break
                 except FutureTimeout:
                     stopped()
                     if clock.elapsed() - last[0] >= REPORT_EVERY_S:
-                        report(i)
-                except BrokenProcessPool:  # a worker died (killed, out of memory): run it here
-                    state["broken"] = True
-                    here(i)
+                        report(len(tasks) - 1)
+                except BrokenProcessPool:  # a worker died (killed, out of memory)
+                    broken = True
                     break
-        for i in range(len(tasks)):  # what the pool never took (broken, or cancelled first)
+        gen = None  # from here on done() counts what the pool returned
+        # what no worker returned (one died, or a cancel came first): here,
+        # after a cancel at once, with its seeded plan
+        for i in range(len(tasks)):
             if results[i] is None:
-                here(i)  # after a cancel: at once, with its seeded plan
+                here(i)
         report(len(tasks) - 1)  # the last word: every task done
         finished = True
     finally:
-        with cond:
-            queue.clear()  # on an error here, stop feeding the pool
-        if not finished:
+        if not finished and cancel is not None:
             cancel.set()  # the pool's running tasks stop too; the next call clears it
-        if state["broken"]:
+        if broken:
             _POOL.close()
-        elif finished:
+        elif finished and cancel is not None:
             cancel.clear()
+        _POOL.busy.release()
     return results  # type: ignore[return-value]
 
 

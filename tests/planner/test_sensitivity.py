@@ -152,6 +152,72 @@ def test_a_dead_worker_costs_no_result(mixed):
     assert [r.best.cost for r in run_tasks(inst, tasks, workers=2)] == serial
 
 
+def test_a_worker_killed_in_the_middle_of_a_task_costs_no_result():
+    """SIGKILL to the pool's worker while it solves its first task of the
+    call (the shared counter says both processes have a task and the worker
+    has finished none): its claimed task, and whatever else it would have
+    taken, is solved in this process, every result is the serial one, and
+    the next call gets a new pool."""
+    import os
+    import signal
+    import threading
+    import time
+
+    from planner.sensitivity import _POOL, relax_tasks, run_tasks
+
+    sc = random_scenario(8, 1, samples=1000)
+    inst = Instance.build(sc, build_world(sc, samples=1000))
+    tasks = relax_tasks(inst)
+    serial = [r.best.cost for r in run_tasks(inst, tasks, workers=1)]
+    run_tasks(inst, tasks[:2], workers=2)  # the pool is up
+    pids = list(_POOL.executor._processes)
+    state = _POOL.claims.state
+    gen0 = state[0]
+    seen: list[tuple[int, int]] = []
+
+    def killer() -> None:
+        end = time.monotonic() + 30
+        while time.monotonic() < end:
+            if state[0] > gen0 and state[1] >= 2:  # gen, next, total, done
+                seen.append((int(state[1]), int(state[3])))
+                for pid in pids:
+                    os.kill(pid, signal.SIGKILL)
+                return
+            time.sleep(0.0005)
+
+    th = threading.Thread(target=killer)
+    th.start()
+    again = run_tasks(inst, tasks, workers=2)
+    th.join()
+    assert seen and seen[0][1] == 0, seen  # killed before it finished any task
+    assert [r.best.cost for r in again] == serial
+    assert [r.best.cost for r in run_tasks(inst, tasks, workers=2)] == serial
+    assert not set(_POOL.executor._processes) & set(pids)  # a new pool
+
+
+def test_two_calls_at_once_from_two_threads_both_give_the_serial_results(mixed):
+    """The pool serves one call at a time; a second call meanwhile (another
+    thread) solves in its own thread, and both get every result right."""
+    import threading
+
+    from planner.sensitivity import relax_tasks, run_tasks
+
+    inst, _ = mixed
+    tasks = relax_tasks(inst)
+    serial = [r.best.cost for r in run_tasks(inst, tasks, workers=1)]
+    out: dict[int, list] = {}
+
+    def call(k: int) -> None:
+        out[k] = [r.best.cost for r in run_tasks(inst, tasks, workers=2)]
+
+    ths = [threading.Thread(target=call, args=(k,)) for k in range(2)]
+    for th in ths:
+        th.start()
+    for th in ths:
+        th.join()
+    assert out == {0: serial, 1: serial}
+
+
 @pytest.mark.parametrize("workers", [2, 3])
 def test_parallel_and_serial_reviews_give_the_same_rows_costs_and_plans(workers):
     """The whole review (relax rows and counterfactuals in one run_tasks
