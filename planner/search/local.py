@@ -375,8 +375,11 @@ class LocalSearch:
         c = acc + self.base + skipped  # complete_cost's sum, to the last bit
         return c if c < limit else None
 
-    def _neighbours(self, cur: list[Coded]):
-        """All moves of the neighbourhood, in a random order of kinds and goals."""
+    def _neighbours(self, cur: list[Coded], prefix):
+        """All moves of the neighbourhood, in a random order of kinds and
+        goals, each as (candidate, base): base None, or a plan and its
+        states (``states``) the candidate is to be run from instead of cur
+        (it shares a longer prefix with the candidate)."""
         rng = self.rng
         placed = [g for k, g in cur if k == 1]
         inplan = set(placed)
@@ -389,18 +392,26 @@ class LocalSearch:
                 gs = optional[:]
                 rng.shuffle(gs)
                 for g in gs:
-                    yield [a for a in cur if a[1] != g]
+                    yield [a for a in cur if a[1] != g], None
             elif kind == "insert":
                 gs = skipped[:]
                 rng.shuffle(gs)
                 for g in gs:
-                    yield from self._insertions(cur, g)
+                    for cand in self._insertions(cur, g):
+                        yield cand, None
             elif kind == "relocate":
                 gs = placed[:]
                 rng.shuffle(gs)
                 for g in gs:
                     rest = [a for a in cur if a[1] != g]
-                    yield from self._insertions(rest, g)
+                    # run from the states of the plan without g: a candidate
+                    # then starts at its pick, not at g's old pick
+                    p0 = next(i for i, a in enumerate(cur) if a[1] == g)
+                    base = (rest, self.states(rest, p0, prefix))
+                    if base[1] is None:  # without g a later goal fails: from cur
+                        base = None
+                    for cand in self._insertions(rest, g):
+                        yield cand, base
             else:
                 L = len(cur)
                 pos = list(range(L))
@@ -413,14 +424,14 @@ class LocalSearch:
                             continue
                         cand = rest[:b] + [act] + rest[b:]
                         if self.valid(cand):
-                            yield cand
+                            yield cand, None
 
     def _descend(self, cur: list[Coded], cost: float) -> tuple[list[Coded], float]:
         """First improvement until no move improves."""
         prefix = self.states(cur)
         while True:
-            for cand in self._neighbours(cur):
-                c = self._try(cur, prefix, cand, cost - 1e-9 * max(1.0, abs(cost)))
+            for cand, base in self._neighbours(cur, prefix):
+                c = self._try(*(base or (cur, prefix)), cand, cost - 1e-9 * max(1.0, abs(cost)))
                 if c is not None:
                     p = 0
                     while p < min(len(cur), len(cand)) and cur[p] == cand[p]:

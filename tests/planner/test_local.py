@@ -162,7 +162,8 @@ def test_costs_and_early_exits_are_those_of_the_branch_and_bound(k):
     """The local search's cost of a plan is the branch and bound's to the
     last bit, and a candidate tried against a limit comes back exactly when
     its full cost is below the limit (the early exits on distance and on
-    time never drop a winner), on instances with items available late."""
+    time never drop a winner), on instances with items available late; the
+    same from the plan a relocation is run from (the plan without the goal)."""
     from planner.search.bnb import BranchAndBound
 
     inst = Instance.build(instance(k))
@@ -171,23 +172,26 @@ def test_costs_and_early_exits_are_those_of_the_branch_and_bound(k):
     rng = np.random.default_rng(k)
     best = _run(inst, rounds=5).actions
     starts = [best] + [p for p in (ls._perturb(best) for _ in range(8)) if ls.cost(p) is not None]
-    tried = kept = 0
+    tried = kept = based = 0
     for cur in starts:
         prefix = ls.states(cur)
-        for cand in ls._neighbours(cur):
+        for cand, base in ls._neighbours(cur, prefix):
             c = ls.cost(cand)
             ref = _bnb_cost(bb, cand)
             assert (c is None) == (ref is None or not ls.valid(cand))
+            froms = [(cur, prefix)] + ([base] if base is not None else [])
+            based += base is not None
             if c is None:
-                assert ls._try(cur, prefix, cand, np.inf) is None
+                assert all(ls._try(*b, cand, np.inf) is None for b in froms)
                 continue
             assert c == ref
             for limit in (c * (1 + rng.uniform(-0.05, 0.05)), c + 1e-7, c, np.nextafter(c, np.inf)):
-                got = ls._try(cur, prefix, cand, limit)
-                assert got == (c if c < limit else None), (cand, c, limit, got)
-                tried += 1
-                kept += got is not None
-    assert tried > 40 and 0 < kept < tried
+                for b in froms:
+                    got = ls._try(*b, cand, limit)
+                    assert got == (c if c < limit else None), (cand, c, limit, got)
+                    tried += 1
+                    kept += got is not None
+    assert tried > 40 and 0 < kept < tried and based > 10
 
 
 def test_capacity_one_never_carries_two():
