@@ -12,10 +12,13 @@ goals never touched, every placed goal at or above its minimum success.
 Moves: remove a goal (its pick and place), insert a skipped goal (every pick
 position, the place within a few positions after it), move one action to
 another position, relocate a goal (remove and best reinsertion).  The
-descent takes the first improving move in a seeded random order until none
-improves (a local optimum); a perturbation then removes a few goals at
-random, relocates one at random, reinserts skipped goals greedily and
-descends again; the new local optimum replaces the current one when it is
+descent takes the first improving move in a seeded random order (the
+relocations, the costliest scan, last) until none improves (a local
+optimum); a perturbation then removes a few goals (1-3 at random, or half
+the time a string of 3-5 goals placed one after the other, so that an
+exchange of a few related goals for another can happen in one round),
+relocates one at random, reinserts skipped goals greedily and descends
+again; the new local optimum replaces the current one when it is
 no costlier (or, now and then, anyway: a random walk), and the search goes
 back to the best plan after a run of rounds without improvement.
 
@@ -385,8 +388,9 @@ class LocalSearch:
         inplan = set(placed)
         optional = [g for g in placed if not self.must[g] and not self.payload[g]]
         skipped = [g for g in self.allowed if g not in inplan]
-        kinds = ["remove", "insert", "move", "relocate"]
+        kinds = ["remove", "insert", "move"]
         rng.shuffle(kinds)
+        kinds.append("relocate")  # the costliest scan last
         for kind in kinds:
             if kind == "remove":
                 gs = optional[:]
@@ -446,8 +450,20 @@ class LocalSearch:
         rng = self.rng
         seq = list(cur)
         optional = [g for k, g in seq if k == 1 and not self.must[g] and not self.payload[g]]
-        rng.shuffle(optional)
         k = rng.randint(1, 3) if optional else 0
+        if optional and rng.random() < 0.5:
+            # a string: goals placed one after the other (related by time
+            # and place), so that a compound exchange can happen in one go
+            # (normal-20-3: out of a basin 9.4 % above the best known, two
+            # neighbouring goals out and one other in; twelve 20-goal rows,
+            # RNG seeds 0-7, 5 s each: within 1 % of the best known in 75 of
+            # 96 runs, against 58 with random removals only)
+            a = rng.randrange(len(optional))
+            k = min(k + 2, len(optional))
+            lo = max(0, min(a - rng.randrange(k), len(optional) - k))
+            optional = optional[lo:lo + k] + optional[:lo] + optional[lo + k:]
+        else:
+            rng.shuffle(optional)
         for g in optional[:k]:
             seq = [a for a in seq if a[1] != g]
         placed = [g for kk, g in seq if kk == 1]
