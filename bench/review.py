@@ -32,7 +32,12 @@ Tables:
   on this machine;
 * schedules (``--schedule``): one warm parallel sensitivity per 8-goal
   random row with each task's start and end stamped in the process that
-  ran it, drawn as a text timeline (idle time between tasks, the tail).
+  ran it, drawn as a text timeline (idle time between tasks, the tail);
+* A/B (``--base-rev REV``, instead of the tables above): the warm parallel
+  sensitivity of ``planner/sensitivity.py`` at git revision REV (loaded
+  as a module of its own, with its own pool) against the working tree's,
+  and the serial one, interleaved ``--repeat`` times on each 8-goal row:
+  the speed-ups of both from the best and from the median runs.
 
 A report, not a test: it always exits 0.
 """
@@ -538,6 +543,9 @@ def parse_args(argv: Optional[list[str]] = None) -> argparse.Namespace:
     p.add_argument("--no-presets", action="store_true", help="skip the case-study rows")
     p.add_argument("--diagnose", choices=("auto", "always", "never"), default="auto",
                    help="speed-up breakdown: when the target is missed (auto), always, never")
+    p.add_argument("--base-rev", default=None, metavar="REV",
+                   help="only an A/B of the warm parallel sensitivity: planner/sensitivity.py "
+                        "at git revision REV against the working tree's (use --repeat 15)")
     p.add_argument("--schedule", action="store_true",
                    help="draw the task schedule of one warm parallel sensitivity per "
                         f"{SPEEDUP_GOALS}-goal random row (per-task start/end in each process)")
@@ -554,8 +562,64 @@ def parse_args(argv: Optional[list[str]] = None) -> argparse.Namespace:
     return a
 
 
+def ab_parallel(args) -> int:
+    """--base-rev: the two versions' warm parallel sensitivity and the
+    serial one, interleaved, on the same instance and base result."""
+    import importlib.util
+    import statistics
+
+    import planner.sensitivity as new
+    from bnb_nodes import base_file  # bench/bnb_nodes.py
+
+    path = base_file(args.base_rev, "planner/sensitivity.py")
+    try:
+        spec = importlib.util.spec_from_file_location("planner._sensitivity_base", path)
+        old = importlib.util.module_from_spec(spec)
+        old.__package__ = "planner"
+        sys.modules[spec.name] = old
+        spec.loader.exec_module(old)
+    finally:
+        os.unlink(path)
+    rows = []
+    for n in args.sens_list:
+        for seed in range(args.seeds):
+            name = f"random-{n}-{seed}"
+            print(f"[a/b] {name} ...", file=sys.stderr, flush=True)
+            inst = build(random_scenario(n, seed, samples=args.samples), args.samples)
+            base = solve(inst)
+            fns = {"serial": lambda: new.sensitivity(inst, base, workers=1),
+                   "base": lambda: old.sensitivity(inst, base, workers=args.workers),
+                   "new": lambda: new.sensitivity(inst, base, workers=args.workers)}
+            fns["base"](), fns["new"]()  # both pools up (warm)
+            t: dict[str, list[float]] = {k: [] for k in fns}
+            for _ in range(args.repeat):
+                for k, fn in fns.items():
+                    t0 = time.perf_counter()
+                    fn()
+                    t[k].append(time.perf_counter() - t0)
+            old.close_pool()
+            new.close_pool()
+            best = {k: min(v) for k, v in t.items()}
+            med = {k: statistics.median(v) for k, v in t.items()}
+            rows.append([name, str(len(relax_tasks(inst))), f_num(best["serial"], ".3f"),
+                         f_num(best["base"], ".3f"), f_num(best["new"], ".3f"),
+                         f"{best['serial'] / best['base']:.2f}", f"{best['serial'] / best['new']:.2f}",
+                         f"{med['serial'] / med['base']:.2f}", f"{med['serial'] / med['new']:.2f}"])
+    print(f"Parallel sensitivity A/B: planner/sensitivity.py at {args.base_rev} (base) vs the "
+          f"working tree (new), workers={args.workers}, warm pools, N = {args.samples}; serial, "
+          f"base and new interleaved {args.repeat} times; speed-up = serial / parallel, from the "
+          f"best runs and from the medians")
+    print()
+    print(table(["instance", "tasks", "serial s", "base s", "new s", "base x (best)",
+                 "new x (best)", "base x (median)", "new x (median)"], rows,
+                right=set(range(1, 9))))
+    return 0
+
+
 def main(argv: Optional[list[str]] = None) -> int:
     args = parse_args(argv)
+    if args.base_rev:
+        return ab_parallel(args)
     t_all = time.perf_counter()
     load0 = os.getloadavg()
     machine0 = machine_check(args.repeat)
