@@ -2,8 +2,8 @@
 
 Both are sets of independent exact re-solves on the same world samples
 (common random numbers), so they run in parallel across processes.  The
-worker processes receive the world samples once (at fork) and then only the
-scenario and a small task tuple.
+worker processes receive the world samples once (at fork) and then, per
+call, the scenario and the list of tasks (with the plans known for each).
 """
 
 from __future__ import annotations
@@ -14,7 +14,7 @@ import os
 import signal
 import threading
 import weakref
-from concurrent.futures import Future, ProcessPoolExecutor
+from concurrent.futures import Future, ProcessPoolExecutor, wait
 from concurrent.futures import TimeoutError as FutureTimeout
 from concurrent.futures.process import BrokenProcessPool
 from dataclasses import dataclass, field
@@ -73,9 +73,11 @@ class _Claims:
         finally:
             self.lock.release()
 
-    def claim(self, gen: int, finished: int = 0) -> Optional[int]:
+    def claim(self, gen: int, finished: int = 0, take: bool = True) -> Optional[int]:
         """The next task's position (None: none left, another call's, or the
-        lock lost), counting ``finished`` tasks done by a worker first."""
+        lock not had within CLAIM_TIMEOUT_S: its holder died, or the machine
+        is badly overloaded; the caller then solves what is left), counting
+        ``finished`` tasks done by a worker first (``take`` False: only that)."""
         if not self.lock.acquire(timeout=CLAIM_TIMEOUT_S):
             return None
         try:
@@ -84,7 +86,7 @@ class _Claims:
                 return None
             st[3] += finished
             i = st[1]
-            if i >= st[2]:
+            if not take or i >= st[2]:
                 return None
             st[1] = i + 1
             return int(i)
@@ -139,7 +141,7 @@ def _run_batch(args: tuple) -> dict[int, SolveResult]:
         out[i] = _run(tasks[i], inst, time_limit, stop)
         finished = 1
     else:
-        _WORKER_CLAIMS.claim(gen, finished)  # counted as done (claims nothing: cancelled)
+        _WORKER_CLAIMS.claim(gen, finished, take=False)  # cancelled: only counted as done
     return out
 
 
@@ -218,10 +220,14 @@ def run_tasks(inst: Instance, tasks: Sequence[tuple], *, workers: Optional[int] 
     gen: Optional[int] = None
     claims: Optional[_Claims] = None
 
-    mine, pooled = [0], [0]  # tasks solved here; results the pool returned
+    mine, pooled, shown = [0], [0], [0]  # solved here; returned by the pool; reported
 
-    def done() -> int:  # the workers' count while they run, then what they returned
-        return mine[0] + (claims.done(gen) if gen is not None else pooled[0])
+    def done() -> int:
+        # the workers' count while they run, then what they returned (fewer
+        # when one died: its tasks are solved again here); never shown lower
+        n = mine[0] + (claims.done(gen) if gen is not None else pooled[0])
+        shown[0] = max(shown[0], min(n, len(tasks)))
+        return shown[0]
 
     def phase(i: int) -> str:
         return PHASES.get(tasks[i][0], tasks[i][0])
@@ -257,10 +263,14 @@ def run_tasks(inst: Instance, tasks: Sequence[tuple], *, workers: Optional[int] 
     broken = False
     finished = False
     cancel = None
+    futures: list[Future] = []
+
+    def waiting() -> int:  # a task still without its result, for the phase shown
+        return next((i for i in range(len(tasks)) if results[i] is None), len(tasks) - 1)
+
     try:
         ex = _POOL.get(inst.world, total - 1)
         cancel, claims = _POOL.cancel, _POOL.claims
-        cancel.clear()
 
         def stopped() -> bool:
             if stop is None:
@@ -275,13 +285,16 @@ def run_tasks(inst: Instance, tasks: Sequence[tuple], *, workers: Optional[int] 
         # required, opens more of the search tree than a late one
         deadline = {g.id: g.t_max for g in inst.scenario.goals}
         order = sorted(range(len(tasks)), key=lambda i: (deadline.get(tasks[i][1], 0.0), i))
+        # a new generation first: a batch left from an earlier call cut short
+        # claims nothing of this one, then the event clears for this call
         gen = claims.start(len(order))
+        cancel.clear()
         broken = gen is None  # the counter's lock was lost: a new pool next time
-        futures: list[Future] = []
         if gen is not None and not stopped():
             batch = (inst.scenario, [tasks[i] for i in order], time_limit, gen)
             try:
-                futures = [ex.submit(_run_batch, batch) for _ in range(total - 1)]
+                for _ in range(total - 1):
+                    futures.append(ex.submit(_run_batch, batch))
             except (BrokenProcessPool, RuntimeError):
                 broken = True
         while gen is not None and not stopped():
@@ -299,7 +312,7 @@ def run_tasks(inst: Instance, tasks: Sequence[tuple], *, workers: Optional[int] 
                 except FutureTimeout:
                     stopped()
                     if clock.elapsed() - last[0] >= REPORT_EVERY_S:
-                        report(len(tasks) - 1)
+                        report(waiting())
                 except BrokenProcessPool:  # a worker died (killed, out of memory)
                     broken = True
                     break
@@ -313,7 +326,12 @@ def run_tasks(inst: Instance, tasks: Sequence[tuple], *, workers: Optional[int] 
         finished = True
     finally:
         if not finished and cancel is not None:
-            cancel.set()  # the pool's running tasks stop too; the next call clears it
+            # cut short (an error, Ctrl-C): the pool's running tasks stop,
+            # claim nothing more, and are waited for (they stop at once)
+            cancel.set()
+            if claims is not None:
+                claims.start(0)
+            wait(futures, timeout=CLAIM_TIMEOUT_S)
         if broken:
             _POOL.close()
         elif finished and cancel is not None:

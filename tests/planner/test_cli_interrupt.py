@@ -33,9 +33,24 @@ def long_scenario(tmp_path_factory) -> Path:
 
 
 def start(*argv: str, stdin=subprocess.DEVNULL) -> subprocess.Popen:
+    # faulthandler on: a process that hangs is sent SIGABRT (see hung) and
+    # prints every thread's stack, its pool's workers too (forked with it)
+    env = {**os.environ, "PYTHONFAULTHANDLER": "1"}
     return subprocess.Popen([sys.executable, "-m", "planner.cli", *argv], cwd=ROOT,
                             stdin=stdin, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                            text=True, start_new_session=True)
+                            text=True, start_new_session=True, env=env)
+
+
+def hung(proc: subprocess.Popen, what: str) -> str:
+    """The stacks of a process group that did not end: SIGABRT to all of it
+    (faulthandler prints each process's threads), then what it wrote."""
+    os.killpg(proc.pid, signal.SIGABRT)
+    try:
+        out, err = proc.communicate(timeout=20)
+    except subprocess.TimeoutExpired:
+        os.killpg(proc.pid, signal.SIGKILL)
+        out, err = proc.communicate()
+    return f"{what}; stdout tail {out[-2000:]!r}; stderr (stacks):\n{err[-20000:]}"
 
 
 def interrupt(proc: subprocess.Popen, after_s: float) -> tuple[str, str]:
@@ -44,6 +59,8 @@ def interrupt(proc: subprocess.Popen, after_s: float) -> tuple[str, str]:
     os.killpg(proc.pid, signal.SIGINT)
     try:
         return proc.communicate(timeout=60)
+    except subprocess.TimeoutExpired:
+        pytest.fail(hung(proc, "still running 60 s after Ctrl-C"))
     finally:
         if proc.poll() is None:
             os.killpg(proc.pid, signal.SIGKILL)
@@ -118,7 +135,10 @@ def test_ctrl_c_at_the_refine_prompt(tmp_path):
         seen += _read_until(proc.stdout, "refine> ")  # waiting for the next line
         # the pipe stays open: refine is waiting for input when Ctrl-C comes
         os.killpg(proc.pid, signal.SIGINT)
-        proc.wait(timeout=60)
+        try:
+            proc.wait(timeout=60)  # stdin stays open: no end of input races the Ctrl-C
+        except subprocess.TimeoutExpired:
+            pytest.fail(hung(proc, "still running 60 s after Ctrl-C at the prompt"))
         rest, err = proc.stdout.read(), proc.stderr.read()
     finally:
         if proc.poll() is None:

@@ -195,6 +195,29 @@ def test_a_worker_killed_in_the_middle_of_a_task_costs_no_result():
     assert not set(_POOL.executor._processes) & set(pids)  # a new pool
 
 
+def test_a_call_cut_short_by_an_error_leaves_the_pool_ready_for_the_next(mixed):
+    """A progress callback that raises ends run_tasks with its error; the
+    pool's running task is stopped and waited for, and the next call on the
+    same pool gives the serial results, with the cancel event cleared."""
+    from planner.search import Callbacks
+    from planner.sensitivity import _POOL, relax_tasks, run_tasks
+
+    class Boom(Callbacks):
+        def on_progress(self, progress) -> None:
+            raise RuntimeError("boom")
+
+    inst, _ = mixed
+    tasks = relax_tasks(inst)
+    serial = [r.best.cost for r in run_tasks(inst, tasks, workers=1)]
+    run_tasks(inst, tasks[:2], workers=2)  # the pool is up
+    pids = list(_POOL.executor._processes)
+    with pytest.raises(RuntimeError, match="boom"):
+        run_tasks(inst, tasks, workers=2, callbacks=Boom())
+    assert [r.best.cost for r in run_tasks(inst, tasks, workers=2)] == serial
+    assert list(_POOL.executor._processes) == pids  # the same workers, not a new pool
+    assert not _POOL.cancel.is_set()
+
+
 def test_two_calls_at_once_from_two_threads_both_give_the_serial_results(mixed):
     """The pool serves one call at a time; a second call meanwhile (another
     thread) solves in its own thread, and both get every result right."""
