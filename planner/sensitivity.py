@@ -9,6 +9,7 @@ call, the scenario and the list of tasks (with the plans known for each).
 from __future__ import annotations
 
 import atexit
+import contextlib
 import multiprocessing
 import os
 import signal
@@ -195,6 +196,24 @@ def close_pool() -> None:
 PHASES = {"relax": "sensitivity", "require": "counterfactuals"}
 
 
+@contextlib.contextmanager
+def _sigint_blocked():
+    """SIGINT blocked in this thread meanwhile, so that the threads started
+    meanwhile (the executor's, which inherit the mask) never take a Ctrl-C:
+    the kernel may hand a process's signal to any thread that does not block
+    it, and Python only acts on it in the main thread, so one taken by a
+    helper thread left a command waiting at a prompt deaf to Ctrl-C (seen in
+    test_ctrl_c_at_the_refine_prompt: the main thread still in its read)."""
+    if not hasattr(signal, "pthread_sigmask"):
+        yield
+        return
+    old = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
+    try:
+        yield
+    finally:
+        signal.pthread_sigmask(signal.SIG_SETMASK, old)
+
+
 def run_tasks(inst: Instance, tasks: Sequence[tuple], *, workers: Optional[int] = None,
               time_limit: Optional[float] = None, stop: Optional[StoppingCriterion] = None,
               callbacks: Optional[Callbacks] = None,
@@ -293,8 +312,9 @@ def run_tasks(inst: Instance, tasks: Sequence[tuple], *, workers: Optional[int] 
         if gen is not None and not stopped():
             batch = (inst.scenario, [tasks[i] for i in order], time_limit, gen)
             try:
-                for _ in range(total - 1):
-                    futures.append(ex.submit(_run_batch, batch))
+                with _sigint_blocked():  # the pool's threads start here (first submit)
+                    for _ in range(total - 1):
+                        futures.append(ex.submit(_run_batch, batch))
             except (BrokenProcessPool, RuntimeError):
                 broken = True
         while gen is not None and not stopped():

@@ -218,6 +218,31 @@ def test_a_call_cut_short_by_an_error_leaves_the_pool_ready_for_the_next(mixed):
     assert not _POOL.cancel.is_set()
 
 
+def test_the_pools_threads_never_take_a_ctrl_c(mixed):
+    """The threads the pool starts in this process (the executor's manager
+    and its queue's feeder) block SIGINT, so a Ctrl-C always reaches the
+    main thread (the one Python runs handlers in); the main thread does
+    not block it."""
+    import signal
+    import threading
+
+    from planner.sensitivity import close_pool, relax_tasks, run_tasks
+
+    def blocked(tid: int) -> bool:
+        with open(f"/proc/self/task/{tid}/status") as f:
+            mask = next(int(line.split()[1], 16) for line in f if line.startswith("SigBlk:"))
+        return bool(mask >> (signal.SIGINT - 1) & 1)
+
+    inst, _ = mixed
+    close_pool()
+    before = {t.native_id for t in threading.enumerate()}
+    run_tasks(inst, relax_tasks(inst), workers=2)
+    started = [t for t in threading.enumerate() if t.native_id not in before]
+    assert len(started) >= 2, started  # the manager thread and the feeder
+    assert all(blocked(t.native_id) for t in started), started
+    assert not blocked(threading.main_thread().native_id)
+
+
 def test_two_calls_at_once_from_two_threads_both_give_the_serial_results(mixed):
     """The pool serves one call at a time; a second call meanwhile (another
     thread) solves in its own thread, and both get every result right."""
