@@ -32,13 +32,23 @@ def long_scenario(tmp_path_factory) -> Path:
     return path
 
 
+def _as_from_a_shell() -> None:
+    """In the child before exec: Ctrl-C as a shell leaves it for a command it
+    starts, SIGINT neither ignored nor blocked, whatever the test process
+    had (both survive exec, and a Python started with SIGINT ignored keeps
+    ignoring it, so the command would not hear the test's Ctrl-C)."""
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+    signal.pthread_sigmask(signal.SIG_UNBLOCK, {signal.SIGINT})
+
+
 def start(*argv: str, stdin=subprocess.DEVNULL) -> subprocess.Popen:
     # faulthandler on: a process that hangs is sent SIGABRT (see hung) and
     # prints every thread's stack, its pool's workers too (forked with it)
     env = {**os.environ, "PYTHONFAULTHANDLER": "1"}
     return subprocess.Popen([sys.executable, "-m", "planner.cli", *argv], cwd=ROOT,
                             stdin=stdin, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                            text=True, start_new_session=True, env=env)
+                            text=True, start_new_session=True, env=env,
+                            preexec_fn=_as_from_a_shell)
 
 
 def hung(proc: subprocess.Popen, what: str) -> str:
