@@ -74,17 +74,23 @@ COST_EPS = 1e-9
 # Timing helpers
 
 
-def best_of(repeat: int, fns: dict[str, Callable[[], object]]) -> tuple[dict[str, float], dict[str, object]]:
+def timed_runs(repeat: int, fns: dict[str, Callable[[], object]]) -> tuple[dict[str, list[float]], dict[str, object]]:
     """Run every function ``repeat`` times, interleaved (a, b, a, b, ...);
-    return the least wall time of each and its last result."""
-    best = {k: math.inf for k in fns}
+    return the wall times of each and its last result."""
+    times: dict[str, list[float]] = {k: [] for k in fns}
     last: dict[str, object] = {}
     for _ in range(repeat):
         for k, fn in fns.items():
             t0 = time.perf_counter()
             last[k] = fn()
-            best[k] = min(best[k], time.perf_counter() - t0)
-    return best, last
+            times[k].append(time.perf_counter() - t0)
+    return times, last
+
+
+def best_of(repeat: int, fns: dict[str, Callable[[], object]]) -> tuple[dict[str, float], dict[str, object]]:
+    """``timed_runs``, with the least wall time of each."""
+    times, last = timed_runs(repeat, fns)
+    return {k: min(v) for k, v in times.items()}, last
 
 
 def build(sc, samples: int) -> Instance:
@@ -591,12 +597,7 @@ def ab_parallel(args) -> int:
                    "base": lambda: old.sensitivity(inst, base, workers=args.workers),
                    "new": lambda: new.sensitivity(inst, base, workers=args.workers)}
             fns["base"](), fns["new"]()  # both pools up (warm)
-            t: dict[str, list[float]] = {k: [] for k in fns}
-            for _ in range(args.repeat):
-                for k, fn in fns.items():
-                    t0 = time.perf_counter()
-                    fn()
-                    t[k].append(time.perf_counter() - t0)
+            t, _ = timed_runs(args.repeat, fns)
             old.close_pool()
             new.close_pool()
             best = {k: min(v) for k, v in t.items()}

@@ -202,8 +202,8 @@ def _sigint_blocked():
     meanwhile (the executor's, which inherit the mask) never take a Ctrl-C:
     the kernel may hand a process's signal to any thread that does not block
     it, and Python only acts on it in the main thread, so one taken by a
-    helper thread left a command waiting at a prompt deaf to Ctrl-C (seen in
-    test_ctrl_c_at_the_refine_prompt: the main thread still in its read)."""
+    helper thread would leave a command waiting at a prompt deaf to Ctrl-C
+    (shown by sending SIGINT to a helper thread with tgkill)."""
     if not hasattr(signal, "pthread_sigmask"):
         yield
         return

@@ -244,8 +244,10 @@ def test_the_pools_threads_never_take_a_ctrl_c(mixed):
 
 
 def test_two_calls_at_once_from_two_threads_both_give_the_serial_results(mixed):
-    """The pool serves one call at a time; a second call meanwhile (another
-    thread) solves in its own thread, and both get every result right."""
+    """Two calls at once from two threads (the pool serves one; the other
+    solves in its own thread) both get every result right.  A correctness
+    test: it would also pass if both shared the pool, the generations
+    keeping their tasks apart."""
     import threading
 
     from planner.sensitivity import relax_tasks, run_tasks
