@@ -196,6 +196,9 @@ class BranchAndBound:
         self.must = inst.must_attempt.tolist()
         self.base = float(inst.skip_cost[skip].sum())  # must-skip goals always cost this
         self.allowed = [g for g in range(G) if not skip[g]]
+        # the bound's goals by deadline: the first to fail come first, so
+        # that a node to be pruned passes the cut early
+        self.bound_order = sorted(self.allowed, key=lambda g: (inst.t_max[g], g))
         self.dist = dist
         self._shares_init(act_items, act_dests)
         # the dynamic-programming bound (dpbound.py): built by a search still
@@ -282,9 +285,14 @@ class BranchAndBound:
 
     # ------------------------------------------------------------------
     def bound(self, loc: int, t: np.ndarray, picked: int, placed: int, accrued: float,
-              tmin: Optional[float] = None, tmax: Optional[float] = None) -> Optional[float]:
+              tmin: Optional[float] = None, tmax: Optional[float] = None,
+              cut: float = np.inf) -> Optional[float]:
         """Lower bound on every complete plan below the node, or None when no
-        feasible plan is below it (tmin, tmax: t's least and greatest, if known)."""
+        feasible plan is below it (tmin, tmax: t's least and greatest, if known).
+
+        ``cut``: once the sum passes it, the sum so far is returned (every
+        term is non-negative, so it is a lower bound too, and above cut: the
+        caller prunes the node without the rest)."""
         # a goal's success bound is the share of samples with t <= its row of
         # Q[loc] (carried: row g, open: row G + g); counted only where the
         # row's least and greatest limits leave it open (else it is 1 or 0,
@@ -307,7 +315,9 @@ class BranchAndBound:
                 full = self._full_rows(loc, carrying)
                 if full is not None:
                     fQ, fmin, fmax = full
-        for g in self.allowed:
+        for g in self.bound_order:
+            if lb > cut:
+                return lb
             carried = (picked >> g) & 1
             if carried and (placed >> g) & 1:
                 continue
@@ -722,7 +732,7 @@ class BranchAndBound:
             kept = []
             for (cl, cp, cpl, cload, tn, a, action, order) in children:
                 lo, hi = float(tn.min()), float(tn.max())
-                bd = self.bound(cl, tn, cp, cpl, a, lo, hi)
+                bd = self.bound(cl, tn, cp, cpl, a, lo, hi, th)
                 if bd is None or bd > th:
                     self.stats_pruned += 1
                     continue

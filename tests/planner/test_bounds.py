@@ -95,6 +95,29 @@ def test_bounds_never_exceed_the_subtree_optimum(which, k):
         assert v <= nd.best + 1e-9 * max(1.0, abs(nd.best)), (v, nd.best)
 
 
+def test_a_cut_bound_prunes_exactly_what_the_full_bound_prunes():
+    # bound(..., cut=c) stops summing once past c: what it returns is never
+    # above the full bound, and it is above c exactly when the full bound is
+    # (or when the full bound says nothing feasible is below)
+    early = checked = 0
+    for which, k in INSTANCES[::4]:
+        sc, inst = build(which, k)
+        bnb = BranchAndBound(inst)
+        for nd in subtree_optima(sc, inst.world):
+            full = bnb.bound(nd.loc, nd.t, nd.picked, nd.placed, nd.accrued)
+            f = 0.0 if full is None else full
+            for c in (0.0, 0.5 * f, f - 1e-6, f, nd.best if np.isfinite(nd.best) else 1.0):
+                cut = bnb.bound(nd.loc, nd.t, nd.picked, nd.placed, nd.accrued, cut=c)
+                checked += 1
+                if full is None:
+                    assert cut is None or cut > c
+                    continue
+                assert cut is not None and cut <= full + 1e-9 * max(1.0, full)
+                assert (cut > c) == (full > c), (which, k, cut, full, c)
+                early += cut < full - 1e-9
+    assert early > checked // 20, (early, checked)  # cut short often (else this tests nothing)
+
+
 def test_the_shared_location_bound_is_exercised_and_raises_bounds():
     # so that the test above could fail: on the shared-location instances the
     # shares are on, raise the bound at many nodes, and reach the optimum at some
