@@ -335,6 +335,38 @@ class LocalSearch:
                     break
                 yield seq[:i] + [(0, g)] + seq[i:j] + [(1, g)] + seq[j:]
 
+    def _move_targets(self, cur: list[Coded], a: int, loads: list[int]) -> list[int]:
+        """The positions b (in cur without its action a) where that action
+        can go with a valid plan as the result, ascending (b == a, cur
+        itself, left out): a pick stays before its place, a place after its
+        pick, and where the move carries the goal longer (a pick earlier, a
+        place later) the load it adds stays within the capacity
+        (``loads[i]``: the load before cur[i])."""
+        kind, g = cur[a]
+        L, cap = len(cur), self.cap
+        if kind == 0:
+            j = next(i for i in range(a + 1, L) if cur[i] == (1, g))  # its place
+            out = []
+            # earlier: the load before cur[b..a] grows by one
+            top = loads[a]
+            for b in range(a - 1, -1, -1):
+                top = max(top, loads[b])
+                if top >= cap:
+                    break
+                out.append(b)
+            out.reverse()
+            return out + list(range(a + 1, j))  # later: before its place (at j - 1 in rest)
+        i = -1 if self.payload[g] else next(i for i in range(a) if cur[i] == (0, g))  # its pick
+        out = list(range(i + 1, a))  # earlier: after its pick
+        # later: after cur[b], the load after cur[a + 1 .. b] grows by one
+        top = -1
+        for b in range(a + 1, L):
+            top = max(top, loads[b + 1])
+            if top >= cap:
+                break
+            out.append(b)
+        return out
+
     def _try(self, cur: list[Coded], prefix, cand: list[Coded], limit: float) -> Optional[float]:
         """Exact cost of cand if it is feasible and below limit (else None),
         run from its first action that differs from cur.  cand must be
@@ -388,6 +420,7 @@ class LocalSearch:
         inplan = set(placed)
         optional = [g for g in placed if not self.must[g] and not self.payload[g]]
         skipped = [g for g in self.allowed if g not in inplan]
+        loads = self._loads(cur)
         kinds = ["remove", "insert", "move"]
         rng.shuffle(kinds)
         kinds.append("relocate")  # the costliest scan last
@@ -423,12 +456,8 @@ class LocalSearch:
                 for a in pos:
                     act = cur[a]
                     rest = cur[:a] + cur[a + 1:]
-                    for b in range(L):
-                        if b == a:
-                            continue
-                        cand = rest[:b] + [act] + rest[b:]
-                        if self.valid(cand):
-                            yield cand, None
+                    for b in self._move_targets(cur, a, loads):
+                        yield rest[:b] + [act] + rest[b:], None
 
     def _descend(self, cur: list[Coded], cost: float) -> tuple[list[Coded], float]:
         """First improvement until no move improves."""

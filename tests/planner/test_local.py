@@ -194,6 +194,47 @@ def test_costs_and_early_exits_are_those_of_the_branch_and_bound(k):
     assert tried > 40 and 0 < kept < tried and based > 10
 
 
+def test_moves_are_exactly_the_valid_single_action_moves():
+    """The move neighbourhood (one action to another position) yields every
+    valid plan one moved action away and nothing else, in the order of a
+    filter over all positions: random valid plans, capacity 1 to 3, with
+    payload goals (placed without a pick)."""
+    import random
+
+    seen = 0
+    for k in range(12):
+        doc = random_document(5, seed=300 + k, samples=8, capacity=1 + k % 3)
+        if k % 2:
+            doc["robot"]["payload"] = [doc["items"][0]["id"]]
+        inst = Instance.build(parse_scenario(doc))
+        ls = LocalSearch(inst, seed=k)
+        rng = random.Random(k)
+        for _ in range(30):
+            # a random valid plan: random actions while the rules allow
+            seq, picked, placed, load = [], set(), set(), int(k % 2)
+            if k % 2:
+                picked.add(0)
+            while True:
+                opts = [(1, g) for g in sorted(picked - placed)]
+                if load < inst.capacity:
+                    opts += [(0, g) for g in range(inst.n_goals) if g not in picked]
+                if not opts or (not (picked - placed) and rng.random() < 0.15):
+                    break
+                kind, g = rng.choice(opts)
+                seq.append((kind, g))
+                (picked.add if kind == 0 else placed.add)(g)
+                load += 1 if kind == 0 else -1
+            assert ls.valid(seq)
+            loads = ls._loads(seq)
+            for a in range(len(seq)):
+                rest = seq[:a] + seq[a + 1:]
+                want = [b for b in range(len(seq)) if b != a
+                        and ls.valid(rest[:b] + [seq[a]] + rest[b:])]
+                assert ls._move_targets(seq, a, loads) == want, (seq, a)
+                seen += len(want)
+    assert seen > 500
+
+
 def test_capacity_one_never_carries_two():
     doc = random_document(6, seed=4, samples=120, capacity=1, minutes_per_goal=3.0)
     inst = Instance.build(parse_scenario(doc))
