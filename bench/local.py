@@ -11,7 +11,9 @@ greedy plan on the same instance (same seed, N = 1000 samples), each in a
 fresh child process, the two alternating, ``--repeat`` times; the fastest run
 of each is shown.  A round count, not a time, fixes the work: the search is
 deterministic, so two versions that make the same moves show the same
-evaluations and the same plan ("same"); the seconds ratio is base / new
+evaluations and the same plan ("same": yes; "same plan": the same plan
+after fewer evaluations, e.g. candidates that would fail no longer tried);
+the seconds ratio is base / new
 (above 1: the new version is faster).
 
 A report, not a test: it always exits 0.
@@ -85,14 +87,16 @@ def main(argv: Optional[list[str]] = None) -> int:
                 w = run_child(kind, int(n), seed, args.samples, rounds, "-")
                 base = b if base is None or b["s"] < base["s"] else base
                 new = w if new is None or w["s"] < new["s"] else new
-            same = (base["evaluations"] == new["evaluations"] and base["plan"] == new["plan"]
+            plan = (base["plan"] == new["plan"]
                     and abs(base["cost"] - new["cost"]) <= 1e-9 * max(1.0, base["cost"]))
+            same = "yes" if plan and base["evaluations"] == new["evaluations"] else (
+                "same plan" if plan else "NO")
             ratios.append(base["s"] / new["s"])
             out.append([name, str(new["rounds"]), str(base["evaluations"]), str(new["evaluations"]),
                         f_num(base["s"], ".2f"), f_num(new["s"], ".2f"),
                         f_num(base["s"] / new["s"], ".2f"),
                         f_num(new["evaluations"] / new["s"], ".0f"),
-                        f_num(new["cost"], ".3f"), "yes" if same else "NO"])
+                        f_num(new["cost"], ".3f"), same])
     Path(base_path).unlink()
     print(f"local search A/B: base {args.base_rev} vs working tree, N = {args.samples}, "
           f"{rounds} rounds from the greedy plan, each run in its own process, "

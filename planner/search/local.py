@@ -45,12 +45,14 @@ from typing import Callable, Optional, Sequence
 import numpy as np
 
 from ..plan import EPS, Instance
+from .bnb import success_limits
 from .stop import Clock, Progress, StoppingCriterion
 
 Coded = tuple[int, int]
 
 INSERT_WINDOW = 6  # a place is inserted at most this many actions after its pick
 CHECK_EVERY = 32  # evaluations between two looks at the stopping criterion and clock
+LIMIT_SLACK = 1e-6  # s: the success limits that skip insertions are widened by this
 
 
 @dataclass
@@ -100,6 +102,13 @@ class LocalSearch:
         self.rng = random.Random(seed)
         self.t0 = np.full(self.N, inst.start_time)
         self.evaluations = 0
+        # Q_open[loc, g]: in each sample, the latest time at loc from which g
+        # can still be picked and delivered in time (success_limits, widened
+        # by LIMIT_SLACK s so that rounding never makes it tighter than the
+        # exact run); need[g]: the fewest samples in time that meet g's
+        # minimum success (a P below ms fails: count < ms * N)
+        self.Q_open = success_limits(inst)[:, G:] + LIMIT_SLACK
+        self.need = [int(np.ceil(m * self.N - 1e-9)) if m > 0 else 0 for m in self.ms]
 
     # ------------------------------------------------------------------
     # validity and exact cost
@@ -316,9 +325,15 @@ class LocalSearch:
             out.append(load)
         return out
 
-    def _insertions(self, seq: list[Coded], g: int, window: int = INSERT_WINDOW):
+    def _insertions(self, seq: list[Coded], g: int, window: int = INSERT_WINDOW, states=None):
         """Every way to insert goal g (not in seq) with its place at most
-        ``window`` actions after its pick, within the capacity."""
+        ``window`` actions after its pick, within the capacity.
+
+        ``states`` (seq's, from ``states``): then no pick position is tried
+        where g would miss its minimum success even if delivered straight
+        from there (the branch and bound's success limits, along the fastest
+        legs: whatever comes between its pick and place only delays it), so
+        every insertion left out is one that would fail."""
         loads = self._loads(seq)  # the payload counts as carried from the start
         if self.payload[g]:  # carried until its place at j
             for j in range(len(seq) + 1):
@@ -327,9 +342,14 @@ class LocalSearch:
                 yield seq[:j] + [(1, g)] + seq[j:]
             return
         L = len(seq)
+        Q, need = self.Q_open, self.need[g]
         for i in range(L + 1):
             if loads[i] >= self.cap:
                 continue
+            if states is not None and need:
+                loc, t, _ = states[i]
+                if np.count_nonzero(t <= Q[loc, g]) < need:
+                    continue
             for j in range(i, min(L, i + window) + 1):
                 if j > i and loads[j] >= self.cap:
                     break
@@ -434,7 +454,7 @@ class LocalSearch:
                 gs = skipped[:]
                 rng.shuffle(gs)
                 for g in gs:
-                    for cand in self._insertions(cur, g):
+                    for cand in self._insertions(cur, g, states=prefix):
                         yield cand, None
             elif kind == "relocate":
                 gs = placed[:]
@@ -447,7 +467,7 @@ class LocalSearch:
                     base = (rest, self.states(rest, p0, prefix))
                     if base[1] is None:  # without g a later goal fails: from cur
                         base = None
-                    for cand in self._insertions(rest, g):
+                    for cand in self._insertions(rest, g, states=base and base[1]):
                         yield cand, base
             else:
                 L = len(cur)
@@ -512,7 +532,7 @@ class LocalSearch:
         for g in skipped:
             prefix = self.states(seq)
             best = None
-            for cand in self._insertions(seq, g):
+            for cand in self._insertions(seq, g, states=prefix):
                 c = self._try(seq, prefix, cand, cost if best is None else best[1])
                 if c is not None:
                     best = (cand, c)

@@ -235,6 +235,49 @@ def test_moves_are_exactly_the_valid_single_action_moves():
     assert seen > 500
 
 
+@pytest.mark.parametrize("k", [0, 3, 5, 8, 11])
+def test_insertions_left_out_by_the_success_limits_all_fail(k):
+    """With the plan's states, _insertions leaves out only insertions whose
+    goal misses its minimum success (every one left out is infeasible), and
+    it does leave some out (else the filter is not exercised): plans from the
+    search and perturbations of them, minimum successes up to 0.9."""
+    inst = Instance.build(instance(k))
+    ls = LocalSearch(inst, seed=k)
+    ls._clock, ls._stop, ls._deadline, ls._next_check = None, None, None, 10**9
+    best = _run(inst, rounds=5).actions
+    plans = [best] + [p for p in (ls._perturb(best) for _ in range(10)) if ls.cost(p) is not None]
+    left_out = 0
+    for plan in plans:
+        inplan = {g for _, g in plan}
+        st = ls.states(plan)
+        for g in ls.allowed:
+            if g in inplan:
+                continue
+            kept = list(ls._insertions(plan, g, states=st))
+            every = list(ls._insertions(plan, g))
+            assert all(c in every for c in kept)
+            for c in every:
+                if c not in kept:
+                    left_out += 1
+                    assert ls.cost(c) is None, (plan, c)
+
+
+
+def test_the_success_limit_filter_leaves_insertions_out():
+    total = 0
+    for k in range(12):
+        inst = Instance.build(instance(k))
+        ls = LocalSearch(inst, seed=k)
+        best = _run(inst, rounds=3).actions
+        st = ls.states(best)
+        inplan = {g for _, g in best}
+        for g in ls.allowed:
+            if g not in inplan:
+                total += len(list(ls._insertions(best, g))) - len(list(
+                    ls._insertions(best, g, states=st)))
+    assert total > 0
+
+
 def test_capacity_one_never_carries_two():
     doc = random_document(6, seed=4, samples=120, capacity=1, minutes_per_goal=3.0)
     inst = Instance.build(parse_scenario(doc))
