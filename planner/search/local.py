@@ -22,6 +22,12 @@ again; the new local optimum replaces the current one when it is
 no costlier (or, now and then, anyway: a random walk), and the search goes
 back to the best plan after a run of rounds without improvement.
 
+Candidates known without a run to fail or to repeat are not made: moves
+only where the plan stays valid; insertions only at pick positions from
+which the goal can still meet its minimum success (the branch and bound's
+success limits); relocations that keep the pick or the place where it was
+(moves, tried in the same scan).
+
 Incremental evaluation: the time vectors after every prefix of the current
 plan are kept, so a candidate is run only from its first changed action;
 a candidate is dropped as soon as the cost already final, plus the robot
@@ -325,7 +331,8 @@ class LocalSearch:
             out.append(load)
         return out
 
-    def _insertions(self, seq: list[Coded], g: int, window: int = INSERT_WINDOW, states=None):
+    def _insertions(self, seq: list[Coded], g: int, window: int = INSERT_WINDOW, states=None,
+                    besides: Optional[tuple[int, int]] = None):
         """Every way to insert goal g (not in seq) with its place at most
         ``window`` actions after its pick, within the capacity.
 
@@ -333,7 +340,8 @@ class LocalSearch:
         where g would miss its minimum success even if delivered straight
         from there (the branch and bound's success limits, along the fastest
         legs: whatever comes between its pick and place only delays it), so
-        every insertion left out is one that would fail."""
+        every insertion left out is one that would fail.  ``besides`` (i, j):
+        none with the pick at i or the place at j (indices in the result)."""
         loads = self._loads(seq)  # the payload counts as carried from the start
         if self.payload[g]:  # carried until its place at j
             for j in range(len(seq) + 1):
@@ -343,8 +351,9 @@ class LocalSearch:
             return
         L = len(seq)
         Q, need = self.Q_open, self.need[g]
+        p0, q0 = besides if besides is not None else (-1, -1)
         for i in range(L + 1):
-            if loads[i] >= self.cap:
+            if loads[i] >= self.cap or i == p0:
                 continue
             if states is not None and need:
                 loc, t, _ = states[i]
@@ -353,7 +362,8 @@ class LocalSearch:
             for j in range(i, min(L, i + window) + 1):
                 if j > i and loads[j] >= self.cap:
                     break
-                yield seq[:i] + [(0, g)] + seq[i:j] + [(1, g)] + seq[j:]
+                if j + 1 != q0:  # the place lands at j + 1
+                    yield seq[:i] + [(0, g)] + seq[i:j] + [(1, g)] + seq[j:]
 
     def _move_targets(self, cur: list[Coded], a: int, loads: list[int]) -> list[int]:
         """The positions b (in cur without its action a) where that action
@@ -460,14 +470,20 @@ class LocalSearch:
                 gs = placed[:]
                 rng.shuffle(gs)
                 for g in gs:
+                    if self.payload[g]:
+                        continue  # its place alone: every relocation is a move (tried above)
                     rest = [a for a in cur if a[1] != g]
                     # run from the states of the plan without g: a candidate
                     # then starts at its pick, not at g's old pick
                     p0 = next(i for i, a in enumerate(cur) if a[1] == g)
+                    q0 = next(i for i in range(p0 + 1, len(cur)) if cur[i][1] == g)
                     base = (rest, self.states(rest, p0, prefix))
                     if base[1] is None:  # without g a later goal fails: from cur
                         base = None
-                    for cand in self._insertions(rest, g, states=base and base[1]):
+                    # a relocation that keeps the pick or the place where it
+                    # was is a move of the other action, tried in this scan
+                    for cand in self._insertions(rest, g, states=base and base[1],
+                                                 besides=(p0, q0)):
                         yield cand, base
             else:
                 L = len(cur)

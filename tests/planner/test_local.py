@@ -191,7 +191,7 @@ def test_costs_and_early_exits_are_those_of_the_branch_and_bound(k):
                     assert got == (c if c < limit else None), (cand, c, limit, got)
                     tried += 1
                     kept += got is not None
-    assert tried > 40 and 0 < kept < tried and based > 10
+    assert tried > 40 and 0 < kept < tried and based > 1
 
 
 def test_moves_are_exactly_the_valid_single_action_moves():
@@ -261,6 +261,27 @@ def test_insertions_left_out_by_the_success_limits_all_fail(k):
                     left_out += 1
                     assert ls.cost(c) is None, (plan, c)
 
+
+
+def test_relocations_left_out_are_moves_of_the_same_scan():
+    """A relocation that keeps its pick or its place where it was is left
+    out of the scan: each one left out is the plan itself or one of the
+    scan's moves (so no candidate is lost), and some are left out."""
+    left = 0
+    for k in range(0, 36, 5):
+        inst = Instance.build(instance(k))
+        ls = LocalSearch(inst, seed=k)
+        cur = _run(inst, rounds=3).actions
+        prefix = ls.states(cur)
+        scan = [tuple(c) for c, _ in ls._neighbours(cur, prefix)]
+        moves = {c for c in scan if len(c) == len(cur)}
+        for g in {g for _, g in cur}:
+            rest = [a for a in cur if a[1] != g]
+            for c in ls._insertions(rest, g, states=ls.states(rest)):  # as the scan filters
+                if tuple(c) not in scan:
+                    left += 1
+                    assert c == cur or tuple(c) in moves, (cur, c)
+    assert left > 20
 
 
 def test_the_success_limit_filter_leaves_insertions_out():
