@@ -238,15 +238,14 @@ def test_moves_are_exactly_the_valid_single_action_moves():
 @pytest.mark.parametrize("k", [0, 3, 5, 8, 11])
 def test_insertions_left_out_by_the_success_limits_all_fail(k):
     """With the plan's states, _insertions leaves out only insertions whose
-    goal misses its minimum success (every one left out is infeasible), and
-    it does leave some out (else the filter is not exercised): plans from the
-    search and perturbations of them, minimum successes up to 0.9."""
+    goal misses its minimum success (every one left out is infeasible):
+    plans from the search and perturbations of them, minimum successes up to
+    0.9 (that some are left out: the test after the next)."""
     inst = Instance.build(instance(k))
     ls = LocalSearch(inst, seed=k)
     ls._clock, ls._stop, ls._deadline, ls._next_check = None, None, None, 10**9
     best = _run(inst, rounds=5).actions
     plans = [best] + [p for p in (ls._perturb(best) for _ in range(10)) if ls.cost(p) is not None]
-    left_out = 0
     for plan in plans:
         inplan = {g for _, g in plan}
         st = ls.states(plan)
@@ -258,15 +257,15 @@ def test_insertions_left_out_by_the_success_limits_all_fail(k):
             assert all(c in every for c in kept)
             for c in every:
                 if c not in kept:
-                    left_out += 1
                     assert ls.cost(c) is None, (plan, c)
-
 
 
 def test_relocations_left_out_are_moves_of_the_same_scan():
     """A relocation that keeps its pick or its place where it was is left
-    out of the scan: each one left out is the plan itself or one of the
-    scan's moves (so no candidate is lost), and some are left out."""
+    out of the scan: every relocation (under the scan's success filter) is
+    in the scan, as a relocation or as a move, or is the plan itself, so no
+    candidate is lost; and the plan itself (a goal put back where it was),
+    which the scan would otherwise try once per goal, is left out."""
     left = 0
     for k in range(0, 36, 5):
         inst = Instance.build(instance(k))
@@ -274,13 +273,12 @@ def test_relocations_left_out_are_moves_of_the_same_scan():
         cur = _run(inst, rounds=3).actions
         prefix = ls.states(cur)
         scan = [tuple(c) for c, _ in ls._neighbours(cur, prefix)]
-        moves = {c for c in scan if len(c) == len(cur)}
         for g in {g for _, g in cur}:
             rest = [a for a in cur if a[1] != g]
             for c in ls._insertions(rest, g, states=ls.states(rest)):  # as the scan filters
                 if tuple(c) not in scan:
                     left += 1
-                    assert c == cur or tuple(c) in moves, (cur, c)
+                    assert c == cur, (cur, c)
     assert left > 20
 
 
