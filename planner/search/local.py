@@ -54,6 +54,9 @@ from ..plan import EPS, Instance
 from .bnb import success_limits
 from .stop import Clock, Progress, StoppingCriterion
 
+_maximum = np.maximum
+_count_nonzero = np.count_nonzero
+
 Coded = tuple[int, int]
 
 INSERT_WINDOW = 6  # a place is inserted at most this many actions after its pick
@@ -115,6 +118,14 @@ class LocalSearch:
         # minimum success (a P below ms fails: count < ms * N)
         self.Q_open = success_limits(inst)[:, G:] + LIMIT_SLACK
         self.need = [int(np.ceil(m * self.N - 1e-9)) if m > 0 else 0 for m in self.ms]
+        # for _try's loop: the leg times between the instance's locations as
+        # one array each (no 3-D indexing per action), and per goal what its
+        # pick and its place need
+        locs = sorted({inst.start, *self.il, *self.de})
+        self._legs = {a: {b: self.T[a, b] for b in locs} for a in locs}
+        self._pick = [(self.il[g], self.avail_wait[g], self.avail[g]) for g in range(G)]
+        self._place = [(self.de[g], self.tmin[g], self.tmax[g], self.ms[g], self.skipc[g])
+                       for g in range(G)]
 
     # ------------------------------------------------------------------
     # validity and exact cost
@@ -158,10 +169,27 @@ class LocalSearch:
         when a placed goal misses its minimum success."""
         out = list(prefix[: start + 1]) if prefix is not None else [(self.inst.start, self.t0, 0.0)]
         loc, t, acc = out[start]
+        # _act, inlined as in _try
+        legs, pick, place, ps, pl, N = self._legs, self._pick, self._place, self.ps, self.pl, self.N
+        rw, dl = self.rw, self.dl
         for kind, g in seq[start:]:
-            loc, t, acc = self._act(loc, t, acc, kind, g)
-            if t is None:
-                return None
+            if kind == 0:
+                loc2, wait, av = pick[g]
+                t = t + legs[loc][loc2]
+                if wait:
+                    _maximum(t, av, out=t)
+                t += ps
+                acc = acc + rw[g] * dl[loc][loc2]
+            else:
+                loc2, lo, hi, ms, sc = place[g]
+                t = t + legs[loc][loc2]
+                t += pl
+                _maximum(t, lo, out=t)
+                P = _count_nonzero(t <= hi) / N
+                if P < ms:
+                    return None
+                acc = acc + sc * (1.0 - P) + rw[g] * dl[loc][loc2]
+            loc = loc2
             out.append((loc, t, acc))
         return out
 
@@ -430,12 +458,30 @@ class LocalSearch:
         margin = 1e-9 * max(1.0, abs(limit))
         if acc + ahead + rest > limit + margin:
             return None
+        # _act's operations, inlined (the same arithmetic, to the last bit:
+        # todo[k] is the leg's robot cost _act adds)
+        legs, pick, place, ps, pl, N = self._legs, self._pick, self._place, self.ps, self.pl, self.N
+        above = limit + margin
         for k, (kind, g) in enumerate(cand[p:]):
-            loc, t, acc = self._act(loc, t, acc, kind, g)
-            if t is None:
-                return None
+            if kind == 0:
+                loc2, wait, av = pick[g]
+                t = t + legs[loc][loc2]
+                if wait:
+                    _maximum(t, av, out=t)
+                t += ps
+                acc = acc + todo[k]
+            else:
+                loc2, lo, hi, ms, sc = place[g]
+                t = t + legs[loc][loc2]
+                t += pl
+                _maximum(t, lo, out=t)
+                P = _count_nonzero(t <= hi) / N
+                if P < ms:
+                    return None
+                acc = acc + sc * (1.0 - P) + todo[k]
+            loc = loc2
             ahead -= todo[k]
-            if acc + max(ahead, 0.0) + rest > limit + margin:
+            if acc + (ahead if ahead > 0.0 else 0.0) + rest > above:
                 return None
         c = acc + self.base + skipped  # complete_cost's sum, to the last bit
         return c if c < limit else None
