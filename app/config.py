@@ -35,7 +35,9 @@ class Settings(BaseSettings):
         "that cannot help; unset: the planner's 1.25 GiB")
     heartbeat_s: float = Field(5.0, gt=0)
     stale_s: float = Field(30.0, gt=0)
-    workers: Optional[int] = Field(None, ge=1, description="processes for a review's re-solves")
+    workers: Optional[int] = Field(None, ge=1, description="processes for a review's re-solves; "
+                                   "with 2 or more, from 16 goals a second local search runs "
+                                   "beside the scenario's own")
     worker_nice: int = Field(10, ge=0, le=19, description="how much lower the planning "
                              "workers' CPU priority is than the app's (0: the same)")
     max_body_bytes: int = 1 << 20

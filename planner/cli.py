@@ -837,7 +837,7 @@ def cmd_sensitivity(args: argparse.Namespace, out: TextIO, err: TextIO) -> int:
         try:
             # with the band, as in review: the same optimum when several tie
             base = solve(inst, time_limit=args.time_limit, stop=stop, collect_band=True,
-                         callbacks=bar)
+                         callbacks=bar, workers=args.workers)
             rep = sensitivity(inst, base, workers=args.workers, time_limit=args.time_limit,
                               stop=stop, callbacks=bar)
         finally:
@@ -1251,7 +1251,8 @@ def _add_simulation(p: argparse.ArgumentParser) -> None:
 def _add_workers(p: argparse.ArgumentParser) -> None:
     p.add_argument("--workers", type=_positive_int, metavar="K",
                    help="processes for the re-solves (default: one per CPU, at most one "
-                        "per re-solve)")
+                        "per re-solve); with 2 or more, from 16 goals a second local search "
+                        "runs beside the first")
 
 
 def make_parser() -> argparse.ArgumentParser:

@@ -137,7 +137,7 @@ def review(problem: Instance | Scenario, *, workers: Optional[int] = None,
     div = inst.scenario.diversity
     mem = {} if max_open_bytes is None else {"max_open_bytes": max_open_bytes}
     result = solve(inst, time_limit=time_limit, stop=stop, collect_band=True, callbacks=callbacks,
-                   **mem)
+                   workers=workers, **mem)
     diverse = diverse_plans(result, div)
     rt = relax_tasks(inst, result) if with_sensitivity and result.best is not None else []
     qt = require_tasks(inst, result) if with_skipped else []

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 from dataclasses import replace
 from typing import Optional, Sequence
 
@@ -38,7 +39,8 @@ def solve(problem: Instance | Scenario, *, time_limit: Optional[float] = None,
           callbacks: Optional[Callbacks] = None, collect_band: bool = False,
           explain: bool = True, incumbents: Sequence[Sequence[Action]] = (),
           local_search: Optional[bool] = None,
-          max_open_bytes: int = MAX_OPEN_BYTES) -> SolveResult:
+          max_open_bytes: int = MAX_OPEN_BYTES,
+          workers: Optional[int] = None) -> SolveResult:
     """The exact optimum of the sampled problem (or the best plan found when a
     limit stops the search, with its proven lower bound and gap).
 
@@ -61,7 +63,12 @@ def solve(problem: Instance | Scenario, *, time_limit: Optional[float] = None,
     branch and bound's node count and bound at the interlude), its plan
     becomes the incumbent, and the branch and bound goes on with its open
     list for what is left of the limits: the answer is never worse than the
-    local search's, and only the branch and bound proves."""
+    local search's, and only the branch and bound proves.
+
+    ``workers`` (None: the machine's cores): with two or more, an instance
+    of at least ``LOCAL_BIG_GOALS`` goals has a second local search (the
+    next seed) run beside the interlude's in a forked process (see
+    ``local.Helper``); its plans are reported and offered the same way."""
     inst = problem if isinstance(problem, Instance) else Instance.build(problem)
     clock = Clock()
     crit = [c for c in (stop,
@@ -81,8 +88,10 @@ def solve(problem: Instance | Scenario, *, time_limit: Optional[float] = None,
                            band_limit=div.band_limit, collect_band=collect_band,
                            incumbent_actions=greedy, incumbents=seeds, clock=clock)
     else:
+        cores = workers if workers is not None else (os.cpu_count() or 1)
+        helper = cores >= 2 and inst.n_goals >= LOCAL_BIG_GOALS
         result = _solve_with_local_search(inst, bnb, greedy, seeds, time_limit, criterion,
-                                          stop, callbacks, collect_band, clock)
+                                          stop, callbacks, collect_band, clock, helper)
     if result.status == Status.INFEASIBLE and explain:
         budget = None if time_limit is None else max(0.05, time_limit - clock.elapsed())
         result.infeasibility = explain_infeasibility(
@@ -144,7 +153,8 @@ class _Once(Callbacks):
 
 
 def _solve_with_local_search(inst: Instance, bnb: BranchAndBound, greedy, seeds, time_limit,
-                             criterion, stop, callbacks, collect_band, clock) -> SolveResult:
+                             criterion, stop, callbacks, collect_band, clock,
+                             helper: bool = False) -> SolveResult:
     """The branch and bound, with the local search in an interlude after a
     short probe (most instances of up to a dozen goals are proven in it): the
     local search runs ``local_budget`` seconds from the greedy plan, every
@@ -156,8 +166,7 @@ def _solve_with_local_search(inst: Instance, bnb: BranchAndBound, greedy, seeds,
     probe = local_probe(inst, time_limit)
 
     def interlude(at: Progress) -> list:
-        ls = _run_local_search(inst, greedy, time_limit, stop, cb, clock, at)
-        return [] if ls.actions is None else [ls.actions]
+        return _run_local_search(inst, greedy, time_limit, stop, cb, clock, at, helper)
 
     return bnb.solve(stop=criterion, callbacks=cb, band=div.band, band_limit=div.band_limit,
                      collect_band=collect_band, incumbent_actions=greedy, incumbents=seeds,
@@ -165,33 +174,69 @@ def _solve_with_local_search(inst: Instance, bnb: BranchAndBound, greedy, seeds,
 
 
 def _run_local_search(inst: Instance, greedy, time_limit, stop, callbacks: Optional[Callbacks],
-                      clock: Clock, at: Progress):
-    """The local search of the interlude; its reports carry the branch and
+                      clock: Clock, at: Progress, helper: bool = False) -> list:
+    """The local search of the interlude, and its helper's beside it when
+    ``helper``; the plans they found.  Their reports carry the branch and
     bound's node count and bound at the interlude (``at``)."""
-    from .local import LocalSearch
+    from .local import Helper, LocalSearch
+
+    best = [np.inf]  # the least cost found by either search, for the reports
 
     def progress(cost: Optional[float]) -> Progress:
         if at.incumbent is not None and (cost is None or cost > at.incumbent):
             cost = at.incumbent
+        if cost is None or best[0] < cost:
+            cost = None if not np.isfinite(best[0]) else best[0]
         return replace(at, elapsed_s=clock.elapsed(), incumbent=cost,
                        lower_bound=at.lower_bound if cost is None else min(at.lower_bound, cost))
 
-    def on_improve(cost: float, actions, elapsed: float) -> None:
-        if callbacks is not None:
-            pr = progress(cost)
-            callbacks.on_incumbent(float(cost), pr)
-            callbacks.on_progress(pr)
+    def found(cost: float) -> None:
+        if cost < best[0]:
+            best[0] = cost
+            if callbacks is not None:
+                pr = progress(cost)
+                callbacks.on_incumbent(float(cost), pr)
+                callbacks.on_progress(pr)
+
+    last = [clock.elapsed()]
 
     def on_progress(cost: Optional[float], elapsed: float) -> None:
-        if callbacks is not None:
+        if side is not None:
+            for c, _ in side.poll():
+                found(c)
+        if callbacks is not None and (side is None or elapsed - last[0] >= REPORT_LOCAL_S):
+            last[0] = elapsed
             callbacks.on_progress(progress(cost))
 
-    # from the greedy plan only: started from the probe's plan (better at
-    # first) the descent ends in a worse basin (normal-20-0: +32 % at 20 s
-    # against +0 % from the greedy plan); the probe's plan stays the B&B's
-    return LocalSearch(inst).run([greedy], time_limit=local_budget(inst, time_limit),
-                                 stop=stop, stagnation=local_stagnation(inst),
-                                 on_improve=on_improve, on_progress=on_progress, clock=clock)
+    ls = LocalSearch(inst)
+    budget = local_budget(inst, time_limit)
+    side = None
+    if helper:
+        try:
+            side = Helper(inst, [greedy], seed=ls.seed + 1, time_limit=budget,
+                          stagnation=local_stagnation(inst))
+        except OSError:  # no process to be had (a limit on processes): one search
+            side = None
+    try:
+        # from the greedy plan only: started from the probe's plan (better at
+        # first) the descent ends in a worse basin (normal-20-0: +32 % at 20 s
+        # against +0 % from the greedy plan); the probe's plan stays the B&B's
+        res = ls.run([greedy], time_limit=budget, stop=stop, stagnation=local_stagnation(inst),
+                     on_improve=lambda cost, actions, elapsed: found(cost),
+                     on_progress=on_progress, clock=clock,
+                     progress_every=POLL_HELPER_S if side is not None else REPORT_LOCAL_S)
+    finally:
+        if side is not None:
+            for c, _ in side.close():
+                found(c)
+    plans = [] if res.actions is None else [res.actions]
+    if side is not None and side.best is not None:
+        plans.append(side.best[1])
+    return plans
+
+
+REPORT_LOCAL_S = 0.25  # the local search's progress reports
+POLL_HELPER_S = 0.02  # how often the helper's plans are read meanwhile
 
 
 class _FirstFeasible:

@@ -44,7 +44,10 @@ improvement, or when the stopping criterion says so (asked about every
 
 from __future__ import annotations
 
+import multiprocessing
+import os
 import random
+import signal
 from dataclasses import dataclass, field
 from typing import Callable, Optional, Sequence
 
@@ -108,6 +111,7 @@ class LocalSearch:
         self.required = [g for g in range(G) if self.must[g] or self.payload[g]]
         if seed is None:
             seed = int(getattr(inst.scenario.simulation, "seed", 0))
+        self.seed = seed
         self.rng = random.Random(seed)
         self.t0 = np.full(self.N, inst.start_time)
         self.evaluations = 0
@@ -601,6 +605,91 @@ class LocalSearch:
             if best is not None:
                 seq, cost = best
         return seq
+
+
+class Helper:
+    """A second local search in a forked process, with another seed, beside
+    the caller's (issue 10: the machine's second core, which the caller's
+    search leaves idle): every plan it improves to comes back through a pipe
+    (``poll``).  It stops at its budget, at its stagnation, when ``close``
+    ends it, or when its parent is gone (a parent killed outright leaves no
+    search running past the next evaluations).  Ctrl-C is the parent's to
+    handle: the helper ignores it, and ``close`` ends it."""
+
+    def __init__(self, inst: Instance, initial: Sequence[Sequence[Coded]], *, seed: int,
+                 time_limit: float, stagnation: Optional[int]):
+        ctx = multiprocessing.get_context("fork")
+        self._recv, send = ctx.Pipe(duplex=False)
+        self.best: Optional[tuple[float, list[Coded]]] = None  # (cost, actions)
+        self.done = False
+        args = (inst, [list(a) for a in initial], seed, time_limit, stagnation, send, os.getpid())
+        self._proc = ctx.Process(target=_helper_main, args=args, daemon=True)
+        # blocked while it forks, so that no Ctrl-C reaches it before it ignores them
+        mask = hasattr(signal, "pthread_sigmask")
+        old = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT}) if mask else None
+        try:
+            self._proc.start()
+        finally:
+            if mask:
+                signal.pthread_sigmask(signal.SIG_SETMASK, old)
+            send.close()
+
+    @property
+    def pid(self) -> Optional[int]:
+        return self._proc.pid
+
+    def poll(self) -> list[tuple[float, list[Coded]]]:
+        """The improvements sent since the last call, in order."""
+        out: list[tuple[float, list[Coded]]] = []
+        try:
+            while not self.done and self._recv.poll():
+                msg = self._recv.recv()
+                if msg is None:
+                    self.done = True
+                    break
+                out.append(msg)
+                if self.best is None or msg[0] < self.best[0]:
+                    self.best = msg
+        except (EOFError, OSError):  # it died: what came before stays
+            self.done = True
+        return out
+
+    def close(self) -> list[tuple[float, list[Coded]]]:
+        """End it (the improvements still in the pipe are read first)."""
+        out = self.poll()
+        if self._proc.is_alive():
+            self._proc.terminate()
+            self._proc.join(1.0)
+            if self._proc.is_alive():
+                self._proc.kill()
+        self._proc.join()
+        self._recv.close()
+        return out
+
+
+class _ParentGone:
+    """A stopping criterion: the process that started this one is gone."""
+
+    def __init__(self, parent: int):
+        self.parent = parent
+
+    def __call__(self, progress: Progress) -> bool:
+        return os.getppid() != self.parent
+
+
+def _helper_main(inst, initial, seed, time_limit, stagnation, conn, parent) -> None:
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.signal(signal.SIGTERM, signal.SIG_DFL)  # not a handler of the parent's (e.g. huey's)
+    signal.pthread_sigmask(signal.SIG_UNBLOCK, {signal.SIGINT})
+    try:
+        LocalSearch(inst, seed=seed).run(
+            initial, time_limit=time_limit, stagnation=stagnation, stop=_ParentGone(parent),
+            on_improve=lambda cost, actions, elapsed: conn.send((float(cost), actions)))
+        conn.send(None)
+    except (BrokenPipeError, OSError):  # the parent closed its end
+        pass
+    finally:
+        conn.close()
 
 
 def local_search(inst: Instance, initial: Sequence[Sequence[Coded]] = (), **kw) -> LocalResult:

@@ -444,3 +444,133 @@ def test_a_budget_that_runs_out_while_repairing_the_start_is_a_result():
     inst = Instance.build(_infeasible_twelve())
     r = LocalSearch(inst).run([greedy_plan(inst)], time_limit=1e-9)
     assert r.actions is None and r.stopped_by == "time"
+
+
+# ---------------------------------------------------------------------------
+# The helper: a second local search in a forked process (solve, >= 16 goals)
+
+
+def _gone(pid: int, within: float) -> bool:
+    """The process pid has exited (or is a zombie) within ``within`` s."""
+    import os
+    import time
+
+    end = time.monotonic() + within
+    while time.monotonic() < end:
+        try:
+            with open(f"/proc/{pid}/status") as f:
+                if any(line.startswith("State:") and "Z" in line.split()[1] for line in f):
+                    return True
+        except FileNotFoundError:
+            return True
+        time.sleep(0.02)
+    return False
+
+
+def test_a_helper_runs_the_same_search_as_in_process_with_its_seed():
+    # stopped by its stagnation, long before its budget: deterministic, so
+    # the forked search sends the plans the same search finds here
+    from planner.search.local import Helper
+
+    inst = Instance.build(random_scenario(10, 4, samples=150, window_minutes=(10.0, 25.0)))
+    greedy = greedy_plan(inst)
+    here = LocalSearch(inst, seed=7).run([greedy], time_limit=60.0, stagnation=3)
+    assert here.stopped_by == "stagnation"
+    h = Helper(inst, [greedy], seed=7, time_limit=60.0, stagnation=3)
+    sent = []
+    while not h.done:
+        sent += h.poll()
+    sent += h.close()
+    assert [c for c, _ in sent] == [c for _, c in here.improvements]
+    assert h.best == (here.cost, here.actions)
+    assert LocalSearch(inst).cost(h.best[1]) == here.cost
+    assert _gone(h.pid, 1.0)
+
+
+def test_a_helper_closed_early_ends_at_once_with_what_it_found():
+    import time
+
+    from planner.search.local import Helper
+
+    inst = Instance.build(random_scenario(16, 0, samples=150, window_minutes=(10.0, 25.0)))
+    h = Helper(inst, [greedy_plan(inst)], seed=1, time_limit=60.0, stagnation=None)
+    time.sleep(0.5)
+    t = time.monotonic()
+    h.close()
+    assert time.monotonic() - t < 2.0
+    assert _gone(h.pid, 1.0)
+    assert h.best is not None and LocalSearch(inst).cost(h.best[1]) == h.best[0]
+
+
+def test_a_helper_whose_parent_is_killed_stops(tmp_path):
+    # the parent SIGKILLed (no close, no atexit): the helper sees it is gone
+    # at its next look at the stopping criterion and exits
+    import os
+    import signal
+    import subprocess
+    import sys
+
+    script = tmp_path / "parent.py"
+    script.write_text(
+        "import sys, time\n"
+        "from planner.plan import Instance\n"
+        "from planner.presets import random_scenario\n"
+        "from planner.search.bnb import greedy_plan\n"
+        "from planner.search.local import Helper\n"
+        "inst = Instance.build(random_scenario(16, 0, samples=150, window_minutes=(10.0, 25.0)))\n"
+        "h = Helper(inst, [greedy_plan(inst)], seed=1, time_limit=120.0, stagnation=None)\n"
+        "print(h.pid, flush=True)\n"
+        "time.sleep(120)\n")
+    p = subprocess.Popen([sys.executable, str(script)], stdout=subprocess.PIPE, text=True)
+    try:
+        pid = int(p.stdout.readline())
+        assert not _gone(pid, 0.5), "the helper runs while its parent does"
+        os.kill(p.pid, signal.SIGKILL)
+        p.wait(10)
+        assert _gone(pid, 5.0), "the helper outlived its killed parent"
+    finally:
+        if p.poll() is None:
+            p.kill()
+
+
+@pytest.mark.parametrize("workers", [1, 2])
+def test_solve_runs_a_helper_from_16_goals_on_two_cores_and_keeps_its_plans(monkeypatch, workers):
+    import planner.search as search
+    import planner.search.local as local
+
+    made = []
+
+    class Recorded(local.Helper):
+        def __init__(self, *a, **kw):
+            super().__init__(*a, **kw)
+            made.append((self, kw["seed"]))
+
+    monkeypatch.setattr(local, "Helper", Recorded)
+    inst = Instance.build(random_scenario(16, 2, samples=150, window_minutes=(10.0, 25.0)))
+    incumbents = []
+    cb = Callbacks()
+    cb.on_incumbent = lambda cost, progress: incumbents.append(cost)
+    r = solve(inst, time_limit=4.0, callbacks=cb, workers=workers)
+    assert r.best is not None and r.best.feasible
+    if workers == 1:
+        assert not made
+        return
+    (h, seed), = made
+    assert seed == LocalSearch(inst).seed + 1
+    assert h.best is not None and _gone(h.pid, 1.0)
+    # its plans were offered: the answer is no costlier than its best, and
+    # every cost reported went down
+    assert r.best.cost <= h.best[0] + 1e-9 * h.best[0]
+    assert all(b < a for a, b in zip(incumbents, incumbents[1:]))
+    assert r.best.cost <= incumbents[-1] + 1e-9 * incumbents[-1]
+    # below 16 goals, none (with a probe too short to prove it: the local
+    # search runs)
+    made.clear()
+    monkeypatch.setattr(search, "LOCAL_PROBE_S", 1e-6)
+    runs = []
+    run = local.LocalSearch.run
+    monkeypatch.setattr(local.LocalSearch, "run",
+                        lambda self, *a, **kw: runs.append(1) or run(self, *a, **kw))
+    solve(Instance.build(random_scenario(15, 2, samples=150, window_minutes=(10.0, 25.0))),
+          time_limit=2.0, workers=2)
+    assert runs and not made
