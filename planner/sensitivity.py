@@ -441,7 +441,7 @@ def sensitivity(inst: Instance, base: Optional[SolveResult] = None, *,
     must_skip) and solve again exactly on the same samples."""
     if base is None:
         base = solve(inst, time_limit=time_limit, stop=stop, callbacks=callbacks,
-                     collect_band=True)
+                     collect_band=True, workers=workers)
     tasks = relax_tasks(inst, base)
     return sensitivity_from(inst, base, tasks, run_tasks(
         inst, tasks, workers=workers, time_limit=time_limit, stop=stop, callbacks=callbacks))

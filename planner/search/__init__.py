@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import multiprocessing
 import os
 from dataclasses import replace
 from typing import Optional, Sequence
@@ -202,8 +203,9 @@ def _run_local_search(inst: Instance, greedy, time_limit, stop, callbacks: Optio
 
     def on_progress(cost: Optional[float], elapsed: float) -> None:
         if side is not None:
-            for c, _ in side.poll():
-                found(c)
+            sent = side.poll()
+            if sent:
+                found(min(c for c, _ in sent))
         if callbacks is not None and (side is None or elapsed - last[0] >= REPORT_LOCAL_S):
             last[0] = elapsed
             callbacks.on_progress(progress(cost))
@@ -211,13 +213,13 @@ def _run_local_search(inst: Instance, greedy, time_limit, stop, callbacks: Optio
     ls = LocalSearch(inst)
     budget = local_budget(inst, time_limit)
     side = None
-    if helper:
-        try:
-            side = Helper(inst, [greedy], seed=ls.seed + 1, time_limit=budget,
-                          stagnation=local_stagnation(inst))
-        except OSError:  # no process to be had (a limit on processes): one search
-            side = None
     try:
+        if helper and not multiprocessing.current_process().daemon:  # (no children allowed)
+            try:
+                side = Helper(inst, [greedy], seed=ls.seed + 1, time_limit=budget,
+                              stagnation=local_stagnation(inst))
+            except OSError:  # no process to be had (a limit on processes): one search
+                side = None
         # from the greedy plan only: started from the probe's plan (better at
         # first) the descent ends in a worse basin (normal-20-0: +32 % at 20 s
         # against +0 % from the greedy plan); the probe's plan stays the B&B's
@@ -227,8 +229,9 @@ def _run_local_search(inst: Instance, greedy, time_limit, stop, callbacks: Optio
                      progress_every=POLL_HELPER_S if side is not None else REPORT_LOCAL_S)
     finally:
         if side is not None:
-            for c, _ in side.close():
-                found(c)
+            side.close()  # what it sent last is in side.best, reported below
+    if side is not None and side.best is not None:
+        found(side.best[0])
     plans = [] if res.actions is None else [res.actions]
     if side is not None and side.best is not None:
         plans.append(side.best[1])

@@ -622,17 +622,23 @@ class Helper:
         self._recv, send = ctx.Pipe(duplex=False)
         self.best: Optional[tuple[float, list[Coded]]] = None  # (cost, actions)
         self.done = False
-        args = (inst, [list(a) for a in initial], seed, time_limit, stagnation, send, os.getpid())
+        args = (inst, [list(a) for a in initial], seed, time_limit, stagnation, send,
+                self._recv, os.getpid())
         self._proc = ctx.Process(target=_helper_main, args=args, daemon=True)
-        # blocked while it forks, so that no Ctrl-C reaches it before it ignores them
-        mask = hasattr(signal, "pthread_sigmask")
-        old = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT}) if mask else None
+        # Ctrl-C and SIGTERM blocked while it forks, so that neither reaches
+        # it before it has its own handlers (a SIGTERM handler of the
+        # parent's, e.g. huey's, would take it); a Ctrl-C that came meanwhile
+        # is raised here once they are unblocked, and then ends it too
+        old = signal.pthread_sigmask(signal.SIG_BLOCK, _FORK_SIGNALS)
         try:
-            self._proc.start()
-        finally:
-            if mask:
+            try:
+                self._proc.start()
+            finally:
+                send.close()
                 signal.pthread_sigmask(signal.SIG_SETMASK, old)
-            send.close()
+        except BaseException:
+            self.close()
+            raise
 
     @property
     def pid(self) -> Optional[int]:
@@ -655,14 +661,13 @@ class Helper:
         return out
 
     def close(self) -> list[tuple[float, list[Coded]]]:
-        """End it (the improvements still in the pipe are read first)."""
-        out = self.poll()
-        if self._proc.is_alive():
-            self._proc.terminate()
-            self._proc.join(1.0)
-            if self._proc.is_alive():
+        """End it (the improvements still in the pipe are read first): it
+        has nothing to clean up, so it is killed outright."""
+        out = self.poll() if not self._recv.closed else []
+        if self._proc.pid is not None:
+            if self._proc.exitcode is None:
                 self._proc.kill()
-        self._proc.join()
+            self._proc.join()
         self._recv.close()
         return out
 
@@ -677,10 +682,16 @@ class _ParentGone:
         return os.getppid() != self.parent
 
 
-def _helper_main(inst, initial, seed, time_limit, stagnation, conn, parent) -> None:
+_FORK_SIGNALS = {signal.SIGINT, signal.SIGTERM}
+
+
+def _helper_main(inst, initial, seed, time_limit, stagnation, conn, theirs, parent) -> None:
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     signal.signal(signal.SIGTERM, signal.SIG_DFL)  # not a handler of the parent's (e.g. huey's)
-    signal.pthread_sigmask(signal.SIG_UNBLOCK, {signal.SIGINT})
+    signal.pthread_sigmask(signal.SIG_UNBLOCK, _FORK_SIGNALS)
+    # the parent's end closed here: with the parent gone, a send fails
+    # (EPIPE) instead of waiting for a reader that no longer exists
+    theirs.close()
     try:
         LocalSearch(inst, seed=seed).run(
             initial, time_limit=time_limit, stagnation=stagnation, stop=_ParentGone(parent),

@@ -76,6 +76,25 @@ def interrupt(proc: subprocess.Popen, after_s: float) -> tuple[str, str]:
             os.killpg(proc.pid, signal.SIGKILL)
 
 
+def test_ctrl_c_while_a_second_local_search_runs(tmp_path):
+    # 16 goals on two workers: a helper process searches beside the
+    # command's own local search (0.1 s in, for up to 8 s); Ctrl-C to the
+    # whole group, as a terminal sends it, ends both
+    path = tmp_path / "r16.json"
+    path.write_text(random_scenario(16, 0, window_minutes=(10, 25)).model_dump_json())
+    proc = start("review", str(path), "--json", "--workers", "2", "--time-limit", "100")
+    out, err = interrupt(proc, 2.0)
+    assert proc.returncode == 130, err
+    assert "Traceback" not in err
+    assert json.loads(out)["status"] == "cancelled"
+    try:
+        os.killpg(proc.pid, 0)
+    except ProcessLookupError:
+        pass  # nothing of the group is left
+    else:
+        pytest.fail("a process of the command's group outlived it")
+
+
 def test_ctrl_c_during_a_review_prints_the_partial_review(long_scenario):
     proc = start("review", str(long_scenario), "--json", "--workers", "2")
     out, err = interrupt(proc, 2.0)

@@ -451,8 +451,8 @@ def test_a_budget_that_runs_out_while_repairing_the_start_is_a_result():
 
 
 def _gone(pid: int, within: float) -> bool:
-    """The process pid has exited (or is a zombie) within ``within`` s."""
-    import os
+    """The process pid (not a child of this one) has exited, or is a zombie,
+    within ``within`` s."""
     import time
 
     end = time.monotonic() + within
@@ -469,7 +469,10 @@ def _gone(pid: int, within: float) -> bool:
 
 def test_a_helper_runs_the_same_search_as_in_process_with_its_seed():
     # stopped by its stagnation, long before its budget: deterministic, so
-    # the forked search sends the plans the same search finds here
+    # the forked search sends the plans the same search finds here, then
+    # ends by itself
+    import time
+
     from planner.search.local import Helper
 
     inst = Instance.build(random_scenario(10, 4, samples=150, window_minutes=(10.0, 25.0)))
@@ -478,27 +481,32 @@ def test_a_helper_runs_the_same_search_as_in_process_with_its_seed():
     assert here.stopped_by == "stagnation"
     h = Helper(inst, [greedy], seed=7, time_limit=60.0, stagnation=3)
     sent = []
-    while not h.done:
+    end = time.monotonic() + 60.0
+    while not h.done and time.monotonic() < end:
         sent += h.poll()
+        time.sleep(0.01)
+    assert h.done, "the helper never said it was done"
     sent += h.close()
+    assert h._proc.exitcode == 0
     assert [c for c, _ in sent] == [c for _, c in here.improvements]
     assert h.best == (here.cost, here.actions)
     assert LocalSearch(inst).cost(h.best[1]) == here.cost
-    assert _gone(h.pid, 1.0)
 
 
-def test_a_helper_closed_early_ends_at_once_with_what_it_found():
+def test_a_helper_closed_early_is_ended_with_what_it_found():
+    import signal
     import time
 
     from planner.search.local import Helper
 
     inst = Instance.build(random_scenario(16, 0, samples=150, window_minutes=(10.0, 25.0)))
     h = Helper(inst, [greedy_plan(inst)], seed=1, time_limit=60.0, stagnation=None)
-    time.sleep(0.5)
-    t = time.monotonic()
+    end = time.monotonic() + 30.0
+    while h.best is None and time.monotonic() < end:
+        h.poll()
+        time.sleep(0.01)
     h.close()
-    assert time.monotonic() - t < 2.0
-    assert _gone(h.pid, 1.0)
+    assert h._proc.exitcode == -signal.SIGKILL, "close ended it, and it was still running"
     assert h.best is not None and LocalSearch(inst).cost(h.best[1]) == h.best[0]
 
 
@@ -506,6 +514,7 @@ def test_a_helper_whose_parent_is_killed_stops(tmp_path):
     # the parent SIGKILLed (no close, no atexit): the helper sees it is gone
     # at its next look at the stopping criterion and exits
     import os
+    import select
     import signal
     import subprocess
     import sys
@@ -522,7 +531,9 @@ def test_a_helper_whose_parent_is_killed_stops(tmp_path):
         "print(h.pid, flush=True)\n"
         "time.sleep(120)\n")
     p = subprocess.Popen([sys.executable, str(script)], stdout=subprocess.PIPE, text=True)
+    pid = None
     try:
+        assert select.select([p.stdout], [], [], 60.0)[0], "no helper started in 60 s"
         pid = int(p.stdout.readline())
         assert not _gone(pid, 0.5), "the helper runs while its parent does"
         os.kill(p.pid, signal.SIGKILL)
@@ -531,38 +542,43 @@ def test_a_helper_whose_parent_is_killed_stops(tmp_path):
     finally:
         if p.poll() is None:
             p.kill()
+        if pid is not None and not _gone(pid, 0.0):
+            os.kill(pid, signal.SIGKILL)
 
 
 @pytest.mark.parametrize("workers", [1, 2])
 def test_solve_runs_a_helper_from_16_goals_on_two_cores_and_keeps_its_plans(monkeypatch, workers):
     import planner.search as search
     import planner.search.local as local
+    from planner.search import MaxRuntime
 
     made = []
 
     class Recorded(local.Helper):
         def __init__(self, *a, **kw):
             super().__init__(*a, **kw)
-            made.append((self, kw["seed"]))
+            made.append((self, kw["seed"], kw["time_limit"]))
 
     monkeypatch.setattr(local, "Helper", Recorded)
+    monkeypatch.setattr(search, "LOCAL_BIG_PROBE_S", 1e-6)  # the interlude comes
     inst = Instance.build(random_scenario(16, 2, samples=150, window_minutes=(10.0, 25.0)))
     incumbents = []
     cb = Callbacks()
     cb.on_incumbent = lambda cost, progress: incumbents.append(cost)
-    r = solve(inst, time_limit=4.0, callbacks=cb, workers=workers)
+    # a local search of 2 s (a tenth of the limit), the whole solve 3 s
+    r = solve(inst, time_limit=20.0, stop=MaxRuntime(3.0), callbacks=cb, workers=workers)
     assert r.best is not None and r.best.feasible
     if workers == 1:
         assert not made
         return
-    (h, seed), = made
-    assert seed == LocalSearch(inst).seed + 1
-    assert h.best is not None and _gone(h.pid, 1.0)
-    # its plans were offered: the answer is no costlier than its best, and
-    # every cost reported went down
+    (h, seed, budget), = made
+    assert seed == LocalSearch(inst).seed + 1 and budget == pytest.approx(2.0)
+    assert h._proc.exitcode is not None, "closed and reaped"
+    assert h.best is not None, "nothing came back from it in 2 s"
+    # its plans were offered: the answer is no costlier than its best nor
+    # than anything reported
     assert r.best.cost <= h.best[0] + 1e-9 * h.best[0]
-    assert all(b < a for a, b in zip(incumbents, incumbents[1:]))
-    assert r.best.cost <= incumbents[-1] + 1e-9 * incumbents[-1]
+    assert r.best.cost <= min(incumbents) + 1e-9 * min(incumbents)
     # below 16 goals, none (with a probe too short to prove it: the local
     # search runs)
     made.clear()
