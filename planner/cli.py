@@ -784,7 +784,7 @@ def cmd_solve(args: argparse.Namespace, out: TextIO, err: TextIO) -> int:
         try:
             result = solve(inst, time_limit=args.time_limit, node_limit=args.node_limit,
                            stop=Cancelled(interrupt.event.is_set), callbacks=bar,
-                           collect_band=True)
+                           collect_band=True, workers=args.workers)
         finally:
             if bar is not None:
                 bar.close()
@@ -1276,6 +1276,9 @@ def make_parser() -> argparse.ArgumentParser:
     p.add_argument("--progress", action="store_true",
                    help="draw the progress bar on stderr even when it is not a terminal "
                         "(or with --json)")
+    p.add_argument("--workers", type=_positive_int, metavar="K",
+                   help="processes for the solve (default: one per CPU); with 2 or more, "
+                        "from 16 goals a second local search runs beside the first")
     p.set_defaults(func=cmd_solve)
 
     p = sub.add_parser("review", help="diverse plans, sensitivity and skipped goals",

@@ -162,11 +162,24 @@ def test_an_infeasible_problem_is_a_successful_answer(tmp_path, capsys):
 
 
 @pytest.mark.parametrize("flag,value", [("--time-limit", "0"), ("--time-limit", "x"),
-                                        ("--node-limit", "0"), ("--samples", "many")])
+                                        ("--node-limit", "0"), ("--samples", "many"),
+                                        ("--workers", "0")])
 def test_bad_option_values_are_usage_errors(capsys, flag, value):
     rc, out, err = run(capsys, "solve", PRESET, flag, value)
     assert rc == 2
     assert flag in err and out == ""
+
+
+@pytest.mark.parametrize("argv,workers", [((), None), (("--workers", "1"), 1),
+                                          (("--workers", "2"), 2)])
+def test_solve_passes_its_workers_to_the_search(capsys, monkeypatch, argv, workers):
+    # --workers 1 turns the second local search off (16 goals and more)
+    seen = []
+    real = cli.solve
+    monkeypatch.setattr(cli, "solve", lambda *a, **kw: seen.append(kw.get("workers")) or real(*a, **kw))
+    rc, out, _ = run(capsys, "solve", PRESET, "--json", *FAST, *argv)
+    assert rc == 0 and json.loads(out)["status"] == "optimal"
+    assert seen == [workers]
 
 
 def test_usage_errors_exit_2(capsys):
