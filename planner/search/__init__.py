@@ -230,10 +230,9 @@ def _run_local_search(inst: Instance, greedy, time_limit, stop, callbacks: Optio
     finally:
         if side is not None:
             side.close()  # what it sent last is in side.best, reported below
-    if side is not None and side.best is not None:
-        found(side.best[0])
     plans = [] if res.actions is None else [res.actions]
     if side is not None and side.best is not None:
+        found(side.best[0])
         plans.append(side.best[1])
     return plans
 

@@ -122,8 +122,8 @@ class LocalSearch:
         # minimum success (a P below ms fails: count < ms * N)
         self.Q_open = success_limits(inst)[:, G:] + LIMIT_SLACK
         self.need = [int(np.ceil(m * self.N - 1e-9)) if m > 0 else 0 for m in self.ms]
-        # for _try's loop: the leg times between the instance's locations as
-        # one array each (no 3-D indexing per action), and per goal what its
+        # for _steps: the leg times between the instance's locations as one
+        # array each (no 3-D indexing per action), and per goal what its
         # pick and its place need
         locs = sorted({inst.start, *self.il, *self.de})
         self._legs = {a: {b: self.T[a, b] for b in locs} for a in locs}
@@ -173,10 +173,23 @@ class LocalSearch:
         when a placed goal misses its minimum success."""
         out = list(prefix[: start + 1]) if prefix is not None else [(self.inst.start, self.t0, 0.0)]
         loc, t, acc = out[start]
-        # _act, inlined as in _try
+        for loc, t, acc in self._steps(loc, t, acc, seq[start:]):
+            if t is None:
+                return None
+            out.append((loc, t, acc))
+        return out
+
+    def _steps(self, loc, t, acc, actions):
+        """(loc, t, acc) after each of the actions in turn, from (loc, t,
+        acc); t None (and the end) where a placed goal misses its minimum
+        success.  The branch and bound's _step, operation for operation
+        (one new array, the rest in place; a wait for an item available no
+        later than the start is no operation, and skipped), on one leg
+        array per pair of the instance's locations and each goal's numbers
+        as Python values."""
         legs, pick, place, ps, pl, N = self._legs, self._pick, self._place, self.ps, self.pl, self.N
         rw, dl = self.rw, self.dl
-        for kind, g in seq[start:]:
+        for kind, g in actions:
             if kind == 0:
                 loc2, wait, av = pick[g]
                 t = t + legs[loc][loc2]
@@ -191,31 +204,11 @@ class LocalSearch:
                 _maximum(t, lo, out=t)
                 P = _count_nonzero(t <= hi) / N
                 if P < ms:
-                    return None
+                    yield loc2, None, acc
+                    return
                 acc = acc + sc * (1.0 - P) + rw[g] * dl[loc][loc2]
             loc = loc2
-            out.append((loc, t, acc))
-        return out
-
-    def _act(self, loc, t, acc, kind, g):
-        # the branch and bound's _step, operation for operation (one new
-        # array, the rest in place); a wait for an item available no later
-        # than the start is no operation, and skipped
-        if kind == 0:
-            i = self.il[g]
-            tn = t + self.T[loc, i]
-            if self.avail_wait[g]:
-                np.maximum(tn, self.avail[g], out=tn)
-            tn += self.ps
-            return i, tn, acc + self.rw[g] * self.dl[loc][i]
-        d = self.de[g]
-        tn = t + self.T[loc, d]
-        tn += self.pl
-        np.maximum(tn, self.tmin[g], out=tn)
-        P = np.count_nonzero(tn <= self.tmax[g]) / self.N
-        if P < self.ms[g]:
-            return d, None, acc
-        return d, tn, acc + self.skipc[g] * (1.0 - P) + self.rw[g] * self.dl[loc][d]
+            yield loc, t, acc
 
     def cost(self, seq: Sequence[Coded]) -> Optional[float]:
         """Exact cost of a plan (None: not valid or not feasible)."""
@@ -462,28 +455,10 @@ class LocalSearch:
         margin = 1e-9 * max(1.0, abs(limit))
         if acc + ahead + rest > limit + margin:
             return None
-        # _act's operations, inlined (the same arithmetic, to the last bit:
-        # todo[k] is the leg's robot cost _act adds)
-        legs, pick, place, ps, pl, N = self._legs, self._pick, self._place, self.ps, self.pl, self.N
         above = limit + margin
-        for k, (kind, g) in enumerate(cand[p:]):
-            if kind == 0:
-                loc2, wait, av = pick[g]
-                t = t + legs[loc][loc2]
-                if wait:
-                    _maximum(t, av, out=t)
-                t += ps
-                acc = acc + todo[k]
-            else:
-                loc2, lo, hi, ms, sc = place[g]
-                t = t + legs[loc][loc2]
-                t += pl
-                _maximum(t, lo, out=t)
-                P = _count_nonzero(t <= hi) / N
-                if P < ms:
-                    return None
-                acc = acc + sc * (1.0 - P) + todo[k]
-            loc = loc2
+        for k, (loc, t, acc) in enumerate(self._steps(loc, t, acc, cand[p:])):
+            if t is None:
+                return None
             ahead -= todo[k]
             if acc + (ahead if ahead > 0.0 else 0.0) + rest > above:
                 return None
