@@ -25,6 +25,7 @@ from pathlib import Path
 from typing import Optional, Sequence
 
 from planner.cli import _positive_int  # the same check and message as the planner's options
+from planner.search import usable_cpus
 
 EXIT_OK, EXIT_ERROR, EXIT_USAGE = 0, 1, 2
 # the BLAS/OpenMP pools are sized when numpy loads: one thread per process,
@@ -161,8 +162,9 @@ def cmd_worker(settings, *, processes: int, reaper: bool, argv: list[str]) -> in
         # the people and the MES reading come first (the pool inherits this)
         os.nice(settings.worker_nice)
     if settings.workers is None:
-        # worker processes x pool size <= cores (architecture.md)
-        os.environ["FETCHWISE_WORKERS"] = str(max(1, (os.cpu_count() or 1) // processes))
+        # worker processes x pool size <= cores (architecture.md): the
+        # cores this process may use (affinity, a container's CPU quota)
+        os.environ["FETCHWISE_WORKERS"] = str(max(1, usable_cpus() // processes))
         from .config import Settings
 
         settings = Settings()

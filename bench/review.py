@@ -17,7 +17,7 @@ change in the background load hits both alike.
 Tables:
 
 * full review: ``review(inst)`` with the default workers (``workers=None``:
-  min(re-solves, cpu_count)), broken down into the optimum with its band
+  min(re-solves, usable_cpus())), broken down into the optimum with its band
   (``solve(inst, collect_band=True)`` timed on its own), the band size, the
   diverse plans, the re-solves (a sensitivity row per goal + a counterfactual
   per skipped goal), and the same review with ``workers=1`` (serial);
@@ -60,7 +60,7 @@ from planner.presets import load_preset, random_scenario
 from planner.review import review
 from planner.samples import build_world
 from planner.scenario import replace_goal
-from planner.search import SolveResult, solve
+from planner.search import SolveResult, solve, usable_cpus
 from planner.sensitivity import SensitivityReport, close_pool, relax_tasks, sensitivity
 
 PRESETS = ("case-loose", "case-tight", "case-mixed")
@@ -146,7 +146,7 @@ def run_review_row(row: ReviewRow, inst: Instance, args) -> ReviewRow:
     row.sens_rows = len(rv.sensitivity.rows) if rv.sensitivity is not None else 0
     row.counterfactuals = len(rv.skipped)
     row.resolves = row.sens_rows + row.counterfactuals
-    row.workers = max(1, min(row.resolves, os.cpu_count() or 1))
+    row.workers = max(1, min(row.resolves, usable_cpus()))
     if not same_report(rv.sensitivity, rs.sensitivity):
         row.notes.append("serial and parallel reviews give different sensitivity tables")
     if [c.cost for c in rv.skipped] != [c.cost for c in rs.skipped]:
@@ -678,12 +678,12 @@ def main(argv: Optional[list[str]] = None) -> int:
 
     print(f"Fetchwise review benchmark: N = {args.samples} samples; each Instance built once "
           f"per row, outside the timings; every time is wall-clock, the best of "
-          f"{args.repeat} run(s), the compared variants interleaved; os.cpu_count() = "
-          f"{os.cpu_count()}; load average at start {load0[0]:.2f} {load0[1]:.2f} "
-          f"{load0[2]:.2f}")
+          f"{args.repeat} run(s), the compared variants interleaved; usable CPUs "
+          f"{usable_cpus()} (os.cpu_count() {os.cpu_count()}); load average at start "
+          f"{load0[0]:.2f} {load0[1]:.2f} {load0[2]:.2f}")
     print()
     print("Full review: review(inst) with the default workers (workers=None -> "
-          "min(re-solves, cpu_count)); opt+band s = solve(inst, collect_band=True) alone; "
+          "min(re-solves, usable CPUs)); opt+band s = solve(inst, collect_band=True) alone; "
           "re-solves = sensitivity rows + counterfactuals (sens+cf); rest s = review s - "
           "opt+band s (diverse selection, re-solves, pool start-up); serial review s = "
           "review(inst, workers=1)")

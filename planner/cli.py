@@ -1250,7 +1250,7 @@ def _add_simulation(p: argparse.ArgumentParser) -> None:
 
 def _add_workers(p: argparse.ArgumentParser) -> None:
     p.add_argument("--workers", type=_positive_int, metavar="K",
-                   help="processes for the re-solves (default: one per CPU, at most one "
+                   help="processes for the re-solves (default: one per CPU it may use, at most one "
                         "per re-solve); with 2 or more, from 16 goals a second local search "
                         "runs beside the first")
 
@@ -1277,7 +1277,7 @@ def make_parser() -> argparse.ArgumentParser:
                    help="draw the progress bar on stderr even when it is not a terminal "
                         "(or with --json)")
     p.add_argument("--workers", type=_positive_int, metavar="K",
-                   help="processes for the solve (default: one per CPU); with 2 or more, "
+                   help="processes for the solve (default: one per CPU it may use); with 2 or more, "
                         "from 16 goals a second local search runs beside the first")
     p.set_defaults(func=cmd_solve)
 

@@ -11,7 +11,6 @@ from __future__ import annotations
 import atexit
 import contextlib
 import multiprocessing
-import os
 import signal
 import threading
 import weakref
@@ -23,7 +22,8 @@ from typing import Any, Optional, Sequence
 
 from .plan import Evaluation, Instance, compare, evaluate
 from .scenario import MAX_DEADLINE_S
-from .search import Callbacks, PhaseCallbacks, Progress, SolveResult, StoppingCriterion, solve
+from .search import (Callbacks, PhaseCallbacks, Progress, SolveResult, StoppingCriterion, solve,
+                     usable_cpus)
 from .search.stop import Cancelled, Clock, Status
 
 REPORT_EVERY_S = 0.25  # progress while waiting for the pool: at least twice a second
@@ -219,8 +219,8 @@ def run_tasks(inst: Instance, tasks: Sequence[tuple], *, workers: Optional[int] 
               callbacks: Optional[Callbacks] = None,
               clock: Optional[Clock] = None,
               base: Optional[SolveResult] = None) -> list[SolveResult]:
-    """Solve each variant, on ``workers`` processes in all (default: the
-    machine's cores): this one and a pool of ``workers - 1``.  The tasks
+    """Solve each variant, on ``workers`` processes in all (default:
+    ``usable_cpus()``, the CPUs this process may use): this one and a pool of ``workers - 1``.  The tasks
     are taken likeliest longest first, one at a time, by every process from
     a counter they share (see _Claims), so no process idles while a task is
     left and the last tasks to start are the shortest.  The results come
@@ -273,7 +273,7 @@ def run_tasks(inst: Instance, tasks: Sequence[tuple], *, workers: Optional[int] 
         mine[0] += 1
         report(i)
 
-    total = workers if workers is not None else (os.cpu_count() or 1)
+    total = workers if workers is not None else usable_cpus()
     if total <= 1 or len(tasks) == 1 or not _POOL.busy.acquire(blocking=False):
         for i in range(len(tasks)):
             here(i)

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 import multiprocessing
 import os
 from dataclasses import replace
@@ -31,8 +32,89 @@ from .stop import (
 __all__ = [
     "AnyOf", "Callbacks", "Cancelled", "FunctionCallbacks", "Infeasibility", "MaxNodes",
     "MaxRuntime", "PhaseCallbacks", "Progress", "SolveResult", "Status", "StoppingCriterion", "solve",
-    "explain_infeasibility",
+    "explain_infeasibility", "usable_cpus",
 ]
+
+
+def usable_cpus() -> int:
+    """The CPUs this process may run on: its affinity mask (``taskset``,
+    cpusets), capped by a CPU quota of its control group (``docker run
+    --cpus``, compose's ``cpus:``, a Kubernetes limit; a quota of 1.5 CPUs
+    counts as 2), at least 1.  ``os.cpu_count()`` is the host's, which in a
+    container of two CPUs on a large host would size every pool for the
+    host."""
+    try:
+        n = len(os.sched_getaffinity(0))
+    except (AttributeError, OSError):  # not on Linux
+        n = os.cpu_count() or 1
+    quota = cgroup_cpu_quota()
+    if quota is not None:
+        n = min(n, math.ceil(quota - 1e-9))
+    return max(1, n)
+
+
+def cgroup_cpu_quota(root: str = "/sys/fs/cgroup",
+                     self_cgroup: str = "/proc/self/cgroup") -> Optional[float]:
+    """The CPU quota of this process's control group in CPUs (quota over
+    period; the least along its path to the root), or None when there is
+    none or it cannot be read.  cgroup v2 (``cpu.max``: ``max 100000`` or
+    ``200000 100000``) and v1 (``cpu.cfs_quota_us``, -1 for none, over
+    ``cpu.cfs_period_us``)."""
+    try:
+        with open(self_cgroup) as f:
+            lines = f.read().splitlines()
+    except OSError:
+        lines = []
+    v2, v1 = None, None
+    for line in lines:
+        parts = line.split(":", 2)
+        if len(parts) != 3:
+            continue
+        if parts[0] == "0" and parts[1] == "":
+            v2 = parts[2]
+        elif "cpu" in parts[1].split(","):
+            v1 = parts[2]
+    best: Optional[float] = None
+
+    def take(q: Optional[float]) -> None:
+        nonlocal best
+        if q is not None and q > 0 and (best is None or q < best):
+            best = q
+
+    def read(path: str) -> Optional[str]:
+        try:
+            with open(path) as f:
+                return f.read().strip()
+        except OSError:
+            return None
+
+    def dirs(base: str, rel: Optional[str]) -> list[str]:
+        # the group's directory and each parent up to the mount (in a
+        # container the mount is the container's own group: rel is "/")
+        rel = (rel or "/").strip("/")
+        parts = rel.split("/") if rel else []
+        return [os.path.join(base, *parts[:k]) for k in range(len(parts), -1, -1)]
+
+    for d in dirs(root, v2):
+        text = read(os.path.join(d, "cpu.max"))
+        if text:
+            f = text.split()
+            if len(f) == 2 and f[0] != "max":
+                try:
+                    take(int(f[0]) / int(f[1]))
+                except (ValueError, ZeroDivisionError):
+                    pass
+    for base in (os.path.join(root, "cpu,cpuacct"), os.path.join(root, "cpu")):
+        for d in dirs(base, v1):
+            q, per = read(os.path.join(d, "cpu.cfs_quota_us")), read(os.path.join(d, "cpu.cfs_period_us"))
+            try:
+                if q is not None and per is not None and int(q) > 0:
+                    take(int(q) / int(per))
+            except (ValueError, ZeroDivisionError):
+                pass
+        if os.path.isdir(base):
+            break  # cpu and cpu,cpuacct are often the same mount
+    return best
 
 
 def solve(problem: Instance | Scenario, *, time_limit: Optional[float] = None,
@@ -66,7 +148,7 @@ def solve(problem: Instance | Scenario, *, time_limit: Optional[float] = None,
     list for what is left of the limits: the answer is never worse than the
     local search's, and only the branch and bound proves.
 
-    ``workers`` (None: the machine's cores): with two or more, an instance
+    ``workers`` (None: :func:`usable_cpus`): with two or more, an instance
     of at least ``LOCAL_BIG_GOALS`` goals has a second local search (the
     next seed) run beside the interlude's in a forked process (see
     ``local.Helper``); its plans are reported and offered the same way."""
@@ -89,7 +171,7 @@ def solve(problem: Instance | Scenario, *, time_limit: Optional[float] = None,
                            band_limit=div.band_limit, collect_band=collect_band,
                            incumbent_actions=greedy, incumbents=seeds, clock=clock)
     else:
-        cores = workers if workers is not None else (os.cpu_count() or 1)
+        cores = workers if workers is not None else usable_cpus()
         helper = cores >= 2 and inst.n_goals >= LOCAL_BIG_GOALS
         result = _solve_with_local_search(inst, bnb, greedy, seeds, time_limit, criterion,
                                           stop, callbacks, collect_band, clock, helper)

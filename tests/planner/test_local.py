@@ -546,11 +546,15 @@ def test_a_helper_whose_parent_is_killed_stops(tmp_path):
             os.kill(pid, signal.SIGKILL)
 
 
-@pytest.mark.parametrize("workers", [1, 2])
-def test_solve_runs_a_helper_from_16_goals_on_two_cores_and_keeps_its_plans(monkeypatch, workers):
+@pytest.mark.parametrize("workers,cpus", [(1, 2), (2, 1), (None, 1), (None, 2)])
+def test_solve_runs_a_helper_from_16_goals_on_two_cores_and_keeps_its_plans(monkeypatch, workers,
+                                                                            cpus):
+    """workers None: the CPUs this process may use (usable_cpus) decide."""
     import planner.search as search
     import planner.search.local as local
     from planner.search import MaxRuntime
+
+    monkeypatch.setattr(search, "usable_cpus", lambda: cpus)
 
     made = []
 
@@ -568,7 +572,7 @@ def test_solve_runs_a_helper_from_16_goals_on_two_cores_and_keeps_its_plans(monk
     # a local search of 2 s (a tenth of the limit), the whole solve 3 s
     r = solve(inst, time_limit=20.0, stop=MaxRuntime(3.0), callbacks=cb, workers=workers)
     assert r.best is not None and r.best.feasible
-    if workers == 1:
+    if (workers if workers is not None else cpus) == 1:
         assert not made
         return
     (h, seed, budget), = made
