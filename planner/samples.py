@@ -158,8 +158,9 @@ def build_world(scenario: Scenario, samples: int | None = None, seed: int | None
 def leg_lower_bounds(T: np.ndarray) -> np.ndarray:
     """Per sample, the fastest chain of legs between each pair (Floyd-Warshall).
 
-    Any sequence of moves from a to b in sample s takes at least T_lb[a, b, s];
-    it is what the search's bound uses, and it is never above T."""
+    Any sequence of moves from a to b in sample s takes at least T_lb[a, b, s],
+    and it is never above T (the search's bounds add the time of the actions
+    at the stops on the way: planner.search.bnb.leg_bounds)."""
     L = T.copy()
     m = T.shape[0]
     for k in range(m):

@@ -362,7 +362,8 @@ def _feasible(inst: Instance, must: set[int], floors: dict[int, float],
 def best_success_bounds(inst: Instance, goals: list[int]) -> list[float]:
     """For each goal, the share of samples in which it could succeed at all:
     the robot going for it straight from the start along the fastest chain of
-    legs of each sample (an upper bound for any plan)."""
+    legs of each sample with its stops' times (``leg_bounds``: an upper bound
+    for any plan)."""
     if not goals:
         return []
     Q = success_limits(inst)[inst.start]  # the search's success limits

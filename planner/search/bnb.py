@@ -11,7 +11,8 @@ Exactness-preserving pruning:
 * the lower bound: final costs so far, plus for every open goal the cheaper
   of skipping it and attempting it with the success it would have if the
   robot went for it straight away along the fastest chain of legs of each
-  sample (``T_lb``; time only grows, so no plan does better), and the least
+  sample, each stop on the way costing the shorter of a pick and a place
+  (``leg_bounds``; time only grows, so no plan does better), and the least
   robot distance its legs can have;
 * failed goals: a child whose placed goal misses its ``min_success``, or
   whose carried or required goal cannot reach it any more, is dropped;
@@ -53,6 +54,7 @@ DP_AFTER_NODES = 2000  # a search still running after this many expansions build
 DP_NODES_PER_S = 5000  # expansions a second, to weigh the table's build time in expansions
 FULL_TABLE_BYTES = 256 * 2**20  # at most this much for the full-load rows (see _full_rows)
 FULL_EPS = 1e-7  # s: the full-load rows are widened by this (never tighter than exact)
+STOP_EPS = 1e-6  # s: a stop on a chain of legs counts this much less than a pick or a place
 COMPACT_FROM = 256 * 2**20  # beyond this many bytes of times, open nodes keep float32 copies
 _F32_UP = np.float32(np.inf)
 _F32_DOWN = np.float32(-np.inf)
@@ -140,13 +142,44 @@ class _Band:
         return [(c, n) for c, _, n in items[: self.limit]]
 
 
-def success_limits(inst: Instance) -> np.ndarray:
+def leg_bounds(inst: Instance, stops: bool = True) -> np.ndarray:
+    """L[a, b, s]: no sequence of the robot's actions takes it from a to b
+    in sample s in less time than this (from the end of the action at a to
+    its arrival at b).
+
+    The robot drives only between the locations of consecutive actions, on
+    each leg's one route (``T``), and every action takes at least the
+    shorter of ``pick_s`` and ``place_s`` (waits only add).  So between the
+    instance's locations L is the fastest chain of legs in which every
+    location it stops at on the way adds that time (less STOP_EPS, so that
+    no rounding makes it tighter than exact); between other locations, and
+    with ``stops`` False, it is ``T_lb``, the fastest chain of legs.  On
+    the random instances a leg's time in a sample is above T_lb in 30 % of
+    the cases (by 83 s where it is; 24.6 s a leg on average): a faster
+    chain through other locations; with stops of 50 s, L is 12.5 s a leg
+    above T_lb on average (half of that, 10 % of a leg)."""
+    L = inst.world.T_lb
+    if not stops:
+        return L
+    ix = np.array(sorted({int(inst.start), *inst.item_loc.tolist(), *inst.dest.tolist()}))
+    sub = inst.world.T[np.ix_(ix, ix)]  # a copy: (m, m, N)
+    stop = max(0.0, min(inst.pick_s, inst.place_s) - STOP_EPS)
+    for k in range(len(ix)):
+        np.minimum(sub, (sub[:, k:k + 1, :] + stop) + sub[k:k + 1, :, :], out=sub)
+    L = L.copy()
+    L[np.ix_(ix, ix)] = sub
+    return L
+
+
+def success_limits(inst: Instance, L: Optional[np.ndarray] = None) -> np.ndarray:
     """Q[c, row, s]: the latest time in sample s at which a robot standing
     at location c can still deliver a goal in time, along the fastest chain
-    of legs (rows 0..G-1: the goal is carried; G..2G-1: still to be picked);
-    a success is only possible where t <= Q."""
+    of legs with its stops (``leg_bounds``, or L) (rows 0..G-1: the goal is
+    carried; G..2G-1: still to be picked); a success is only possible where
+    t <= Q."""
     G, N = inst.n_goals, inst.n_samples
-    L = inst.world.T_lb
+    if L is None:
+        L = leg_bounds(inst)
     il, de = inst.item_loc, inst.dest
     D = inst.t_max[:, None] - inst.pick_s - inst.place_s - L[il, de]  # (G, N)
     avail_ok = inst.avail[:, None] <= D
@@ -159,7 +192,7 @@ def success_limits(inst: Instance) -> np.ndarray:
 
 class BranchAndBound:
     def __init__(self, inst: Instance, max_open_bytes: int = MAX_OPEN_BYTES,
-                 compact_from: int = COMPACT_FROM):
+                 compact_from: int = COMPACT_FROM, stops: bool = True):
         self.inst = inst
         self.max_open_bytes = max_open_bytes
         self.compact_from = compact_from
@@ -170,7 +203,10 @@ class BranchAndBound:
         self.T = w.T
         dist = w.dist
         il, de = inst.item_loc, inst.dest
-        self.Q = success_limits(inst)
+        # stops False: the fastest chains of legs without the stops' times
+        # (T_lb), as before they counted (tests/planner/test_bnb_memory.py)
+        self.L = leg_bounds(inst, stops)
+        self.Q = success_limits(inst, self.L)
         self.Qmin = self.Q.min(axis=2).tolist()
         self.Qmax = self.Q.max(axis=2).tolist()
         skip = inst.must_skip
@@ -378,7 +414,7 @@ class BranchAndBound:
         if e is not None or self.full_bytes >= FULL_TABLE_BYTES:
             return e
         inst = self.inst
-        L = inst.world.T_lb
+        L = self.L
         il = inst.item_loc
         if self.full_D is None:  # (G, N) the latest time at g's item
             self.full_D = self.Q[il, self.G + np.arange(self.G)]
@@ -435,6 +471,7 @@ class BranchAndBound:
         self.dp = None
         dp_pending = self.use_dp and dpbound.DPBound.fits(inst)
         dp_from = None  # heap entries pushed before the DP bound have only the plain bound
+        dp_idle = None  # (table, the incumbent's cost at or below which it is kept)
         # the table is built once the search has run a while: at least
         # dp_after_nodes expansions, and twice its estimated build time
         dp_at = max(self.dp_after_nodes,
@@ -763,6 +800,14 @@ class BranchAndBound:
                 dp_pending = False
                 if self._build_dp(root_bound, picked0, best_cost):
                     dp_from = counter + 1
+                else:
+                    dp_idle = self._dp_idle
+            if dp_idle is not None and best_cost <= dp_idle[1]:
+                # the incumbent came down to where the table pays: kept from here
+                self.dp, dp_idle = dp_idle[0], None
+                self.stats_dp["used"] = True
+                self.stats_dp["used_from_nodes"] = nodes
+                dp_from = counter + 1
             if interlude is not None and el >= interlude[0] and nodes >= next_check:
                 fn, interlude = interlude[1], None
                 for seed in fn(progress()):
@@ -877,15 +922,20 @@ class BranchAndBound:
         """Build the DP bound; keep it where robot driving dominates: its root
         value at least DP_SHARE of the incumbent's cost (measured on both
         families, bench/bnb_nodes.py: elsewhere the plain bound, which knows
-        each node's times, prunes the same nodes and the table only costs)."""
+        each node's times, prunes the same nodes and the table only costs).
+        A table above the root's plain bound that fails only for the
+        incumbent waits in ``_dp_idle`` (with the cost at which it is kept):
+        the incumbent of the moment depends on the search's order (its dives)
+        more than on the instance."""
         clock = Clock()
         dp = dpbound.DPBound(self.inst, self.Q)
         root_dp = dp.value(self.inst.start, picked0, 0, 0.0)
-        keep = bool(root_bound is not None and root_dp > root_bound + 1e-9
-                    and (not np.isfinite(incumbent) or root_dp >= DP_SHARE * incumbent))
+        above = bool(root_bound is not None and root_dp > root_bound + 1e-9)
+        keep = above and bool(not np.isfinite(incumbent) or root_dp >= DP_SHARE * incumbent)
         self.stats_dp = {"build_s": clock.elapsed(), "root_plain": root_bound,
                          "root_dp": root_dp, "used": keep}
         self.dp = dp if keep else None
+        self._dp_idle = (dp, root_dp / DP_SHARE) if above and not keep else None
         return keep
 
     def _exact_t(self, node: _Node) -> np.ndarray:

@@ -57,9 +57,10 @@ def _plan(actions) -> str:
 def test_nodes_costs_and_plans_are_the_recorded_ones(case, compact_from):
     kind, n, seed, N, limit, nodes, dominated, pruned, status, cost, lower, plan = case
     inst = _instance(kind, n, seed, N)
-    bnb = BranchAndBound(inst, compact_from=compact_from)
-    # the bound of the recording (the shared-location shares, the DP table
-    # and the full-load rows came later; they are compared across layouts below)
+    bnb = BranchAndBound(inst, compact_from=compact_from, stops=False)
+    # the bound of the recording (the shared-location shares, the DP table,
+    # the full-load rows and the stops' times on chains of legs came later;
+    # they are compared across layouts below)
     bnb.use_shares = bnb.use_dp = bnb.use_full = False
     r = bnb.solve(stop=MaxNodes(limit) if limit else None, incumbent_actions=greedy_plan(inst))
     assert (r.nodes, r.dominated, r.pruned, r.status.value) == (nodes, dominated, pruned, status)

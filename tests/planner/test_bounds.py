@@ -9,19 +9,21 @@ distance shares (``BranchAndBound.use_shares``), with the full-load rows
 (``BranchAndBound.use_full``: a robot with no room places a carried goal
 before any pick), the time-free dynamic-programming table
 (``planner.search.dpbound``) alone, and all of them as the search combines
-them."""
+them; each on the chains of legs with the stops' times (``leg_bounds``, the
+search's) and without them (``stops=False``: ``T_lb``)."""
 
 from __future__ import annotations
 
 import numpy as np
 import pytest
 
-from planner.plan import Instance
-from planner.presets import random_document
+from planner.plan import Instance, evaluate
+from planner.presets import random_document, random_scenario
+from planner.samples import build_world
 from planner.scenario import parse_scenario
 from planner.search import Status, solve
 from planner.search import bnb as bnb_module
-from planner.search.bnb import BranchAndBound
+from planner.search.bnb import STOP_EPS, BranchAndBound, _to_actions, leg_bounds
 from planner.search.dpbound import DPBound
 
 from .enumerator import subtree_optima
@@ -83,12 +85,13 @@ def test_bounds_never_exceed_the_subtree_optimum(which, k):
     for shares in (False, True):
         for dp in (False, True):
             for full in (False, True):
-                bnb = BranchAndBound(inst)
-                bnb.use_shares = shares and bnb.use_shares
-                bnb.use_full = full
-                if dp:
-                    bnb.dp = DPBound(inst, bnb.Q)
-                check(bnb, nodes)
+                for stops in (False, True):
+                    bnb = BranchAndBound(inst, stops=stops)
+                    bnb.use_shares = shares and bnb.use_shares
+                    bnb.use_full = full
+                    if dp:
+                        bnb.dp = DPBound(inst, bnb.Q)
+                    check(bnb, nodes)
     table = DPBound(inst, BranchAndBound(inst).Q)
     for nd in nodes:  # the table alone
         v = table.value(nd.loc, nd.picked, nd.placed, nd.accrued)
@@ -223,3 +226,90 @@ def test_search_with_the_full_load_table_at_its_limit_is_exact(monkeypatch, k):
     assert got.status == ref.status
     if ref.status == Status.OPTIMAL:
         assert got.best.cost == pytest.approx(ref.best.cost, rel=1e-9, abs=1e-9)
+
+
+def test_no_sequence_of_actions_is_faster_than_leg_bounds():
+    # the definition, on random plans of random instances (pick_s and place_s
+    # from 0 to 60 s): after any action i, the end of a later action j is at
+    # least L[loc_i, loc_j] plus the shorter of a pick and a place later, in
+    # every sample; and L lies between T_lb and T on the instance's locations
+    rng = np.random.default_rng(7)
+    tighter = 0
+    for k in range(24):
+        doc = random_document(4 + k % 5, seed=300 + k, samples=200, capacity=1 + k % 3)
+        doc["robot"]["pick_s"] = float(rng.choice([0.0, 5.0, 30.0, 60.0]))
+        doc["robot"]["place_s"] = float(rng.choice([0.0, 10.0, 45.0]))
+        inst = Instance.build(parse_scenario(doc))
+        L, T, Tlb = leg_bounds(inst), inst.world.T, inst.world.T_lb
+        ix = np.array(sorted({int(inst.start), *inst.item_loc.tolist(), *inst.dest.tolist()}))
+        sub = np.ix_(ix, ix)
+        assert (L[sub] >= Tlb[sub]).all() and (L[sub] <= T[sub]).all()
+        tighter += int((L[sub] > Tlb[sub] + 1e-9).sum())
+        assert (leg_bounds(inst, stops=False) == Tlb).all()
+        bnb = BranchAndBound(inst)
+        stop = min(inst.pick_s, inst.place_s) - STOP_EPS
+        for _ in range(20):
+            # a random valid full plan: every goal picked and placed, in a random order
+            picked = placed = load = 0
+            loc, t, acc, order = inst.start, np.full(inst.n_samples, inst.start_time), 0.0, ()
+            trail = []
+            while placed != (1 << inst.n_goals) - 1:
+                moves = [(1, g) for g in range(inst.n_goals) if picked >> g & 1 and not placed >> g & 1]
+                if load < inst.capacity:
+                    moves += [(0, g) for g in range(inst.n_goals) if not picked >> g & 1]
+                kind, g = moves[rng.integers(len(moves))]
+                bnb.ms = [-1.0] * inst.n_goals  # no minimum success: every plan runs to its end
+                loc, picked, placed, load, t, acc, _, order = bnb._step(
+                    loc, t, picked, placed, load, acc, order, kind, g)
+                trail.append((loc, t))
+            for i, (li, ti) in enumerate(trail):
+                for lj, tj in trail[i + 1:]:
+                    assert (tj >= ti + L[li, lj] + stop - 1e-9).all()
+    assert tighter > 0, "the stops' times never raised a chain: this tests nothing"
+
+
+def test_the_stops_times_are_exercised_and_raise_bounds():
+    # on the enumerated instances the bound on chains with the stops' times
+    # is never below the one on T_lb, above it at many nodes, and equal to
+    # the optimum at some (so a wrong chain would fail the test above)
+    raised = total = 0
+    best_tight = 0.0
+    for which, k in INSTANCES[::2]:
+        sc, inst = build(which, k)
+        on, off = BranchAndBound(inst), BranchAndBound(inst, stops=False)
+        for nd in subtree_optima(sc, inst.world):
+            if not np.isfinite(nd.best):
+                continue
+            a = off.bound(nd.loc, nd.t, nd.picked, nd.placed, nd.accrued)
+            b = on.bound(nd.loc, nd.t, nd.picked, nd.placed, nd.accrued)
+            assert b is None or a is not None and b >= a - 1e-9 * max(1.0, a)
+            raised += b is None or b > a + 1e-9
+            total += 1
+            if b is not None and nd.best > 1e-9:
+                best_tight = max(best_tight, b / nd.best)
+    print(f"stops' times raise the bound at {raised} of {total} nodes")
+    assert raised >= total // 50, (raised, total)
+    assert best_tight > 0.999
+
+
+def test_a_dp_table_turned_down_for_the_incumbent_is_kept_once_it_comes_down():
+    # wide-10-1 (98 % robot driving): the table built at once meets the
+    # greedy incumbent, more than twice its root value, and waits; once the
+    # search's incumbent is at most twice the root value it is kept, with
+    # fewer nodes and the optimum of the search without it
+    sc = random_scenario(10, 1, samples=200, window_minutes=(10.0, 25.0))
+    inst = Instance.build(sc, build_world(sc, samples=200))
+    greedy = bnb_module.greedy_plan(inst)
+    on = BranchAndBound(inst)
+    on.dp_after_nodes = 0
+    r = on.solve(incumbent_actions=greedy)
+    off = BranchAndBound(inst)
+    off.use_dp = False
+    r0 = off.solve(incumbent_actions=greedy)
+    g_cost = evaluate(inst, _to_actions(inst, greedy)).cost
+    st = on.stats_dp
+    assert st["root_dp"] > st["root_plain"] and st["root_dp"] < bnb_module.DP_SHARE * g_cost
+    assert st["used"] and st["used_from_nodes"] > 0
+    assert r.status == r0.status == Status.OPTIMAL
+    assert r.best.cost == pytest.approx(r0.best.cost, rel=1e-12)
+    assert r.nodes < r0.nodes
