@@ -78,6 +78,28 @@ def check(bnb: BranchAndBound, nodes) -> None:
         assert b <= nd.best + 1e-9 * max(1.0, abs(nd.best)), (b, nd.best)
 
 
+def raised_bounds(instances, make_off, where=lambda inst, nd: True):
+    """Over the enumerated nodes with a plan below them (and ``where``): the
+    search's bound against ``make_off(inst)``'s, never below it; how many
+    nodes it raises, of how many, and its best ratio to the subtree optimum."""
+    raised = total = 0
+    best_tight = 0.0
+    for which, k in instances:
+        sc, inst = build(which, k)
+        on, off = BranchAndBound(inst), make_off(inst)
+        for nd in subtree_optima(sc, inst.world):
+            if not np.isfinite(nd.best) or not where(inst, nd):
+                continue
+            a = off.bound(nd.loc, nd.t, nd.picked, nd.placed, nd.accrued)
+            b = on.bound(nd.loc, nd.t, nd.picked, nd.placed, nd.accrued)
+            assert b is None or a is not None and b >= a - 1e-9 * max(1.0, a)
+            raised += b is None or b > a + 1e-9
+            total += 1
+            if b is not None and nd.best > 1e-9:
+                best_tight = max(best_tight, b / nd.best)
+    return raised, total, best_tight
+
+
 @pytest.mark.parametrize("which,k", INSTANCES)
 def test_bounds_never_exceed_the_subtree_optimum(which, k):
     sc, inst = build(which, k)
@@ -150,24 +172,15 @@ def test_the_full_load_bound_is_exercised_and_raises_bounds():
     # the goals still to be picked succeed less often than if served next.
     # It raises the bound at many full-load nodes and reaches the optimum at
     # some, so a wrong row would fail the test above
-    raised = total = 0
-    best_tight = 0.0
-    for which, k in INSTANCES:
-        sc, inst = build(which, k)
-        on = BranchAndBound(inst)
+    def without_full(inst):
         off = BranchAndBound(inst)
         off.use_full = False
-        for nd in subtree_optima(sc, inst.world):
-            if not np.isfinite(nd.best) or (nd.picked & ~nd.placed).bit_count() < inst.capacity \
-                    or nd.picked | nd.placed == (1 << inst.n_goals) - 1:
-                continue
-            a = off.bound(nd.loc, nd.t, nd.picked, nd.placed, nd.accrued)
-            b = on.bound(nd.loc, nd.t, nd.picked, nd.placed, nd.accrued)
-            assert b is None or a is not None and b >= a - 1e-9 * max(1.0, a)
-            raised += b is None or b > a + 1e-9
-            total += 1
-            if b is not None and nd.best > 1e-9:
-                best_tight = max(best_tight, b / nd.best)
+        return off
+
+    raised, total, best_tight = raised_bounds(
+        INSTANCES, without_full,
+        lambda inst, nd: (nd.picked & ~nd.placed).bit_count() >= inst.capacity
+        and nd.picked | nd.placed != (1 << inst.n_goals) - 1)
     print(f"full-load bound above the per-goal bound at {raised} of {total} full-load nodes")
     assert raised >= total // 20, (raised, total)
     assert best_tight > 0.999
@@ -272,21 +285,8 @@ def test_the_stops_times_are_exercised_and_raise_bounds():
     # on the enumerated instances the bound on chains with the stops' times
     # is never below the one on T_lb, above it at many nodes, and equal to
     # the optimum at some (so a wrong chain would fail the test above)
-    raised = total = 0
-    best_tight = 0.0
-    for which, k in INSTANCES[::2]:
-        sc, inst = build(which, k)
-        on, off = BranchAndBound(inst), BranchAndBound(inst, stops=False)
-        for nd in subtree_optima(sc, inst.world):
-            if not np.isfinite(nd.best):
-                continue
-            a = off.bound(nd.loc, nd.t, nd.picked, nd.placed, nd.accrued)
-            b = on.bound(nd.loc, nd.t, nd.picked, nd.placed, nd.accrued)
-            assert b is None or a is not None and b >= a - 1e-9 * max(1.0, a)
-            raised += b is None or b > a + 1e-9
-            total += 1
-            if b is not None and nd.best > 1e-9:
-                best_tight = max(best_tight, b / nd.best)
+    raised, total, best_tight = raised_bounds(
+        INSTANCES[::2], lambda inst: BranchAndBound(inst, stops=False))
     print(f"stops' times raise the bound at {raised} of {total} nodes")
     assert raised >= total // 50, (raised, total)
     assert best_tight > 0.999
