@@ -64,8 +64,10 @@ def test_sigkill_mid_job_then_a_second_worker_finishes_it_exactly_once(tmp_path,
     assert app_db.job(job_id).status == "running"  # the row still says so: nobody is left
 
     second = worker_processes(app_db.env)
+    # the reaper's 2 s, a worker's start and the whole review again: 12 s
+    # alone on a slow day, twice that beside the rest of the suite
     done = wait_for(lambda: app_db.job(job_id).status in jobs.TERMINAL and app_db.job(job_id),
-                    25, step=0.1, what="the job to finish on the second worker")
+                    90, step=0.1, what="the job to finish on the second worker")
     assert done.status == "succeeded", second.log()
     assert done.attempts == 2
     assert time.monotonic() - killed_at >= app_db.settings.stale_s  # the reaper waited
