@@ -798,10 +798,9 @@ class BranchAndBound:
             el = clock.elapsed()
             if dp_pending and nodes >= dp_at:
                 dp_pending = False
-                if self._build_dp(root_bound, picked0, best_cost):
+                dp_idle = self._build_dp(root_bound, picked0, best_cost)
+                if self.dp is not None:
                     dp_from = counter + 1
-                else:
-                    dp_idle = self._dp_idle
             if dp_idle is not None and best_cost <= dp_idle[1]:
                 # the incumbent came down to where the table pays: kept from here
                 self.dp, dp_idle = dp_idle[0], None
@@ -918,13 +917,14 @@ class BranchAndBound:
             peak_time_bytes=peak,
         )
 
-    def _build_dp(self, root_bound: Optional[float], picked0: int, incumbent: float) -> bool:
+    def _build_dp(self, root_bound: Optional[float], picked0: int,
+                  incumbent: float) -> Optional[tuple]:
         """Build the DP bound; keep it where robot driving dominates: its root
         value at least DP_SHARE of the incumbent's cost (measured on both
         families, bench/bnb_nodes.py: elsewhere the plain bound, which knows
         each node's times, prunes the same nodes and the table only costs).
         A table above the root's plain bound that fails only for the
-        incumbent waits in ``_dp_idle`` (with the cost at which it is kept):
+        incumbent is returned to wait, with the cost at which it is kept:
         the incumbent of the moment depends on the search's order (its dives)
         more than on the instance."""
         clock = Clock()
@@ -935,8 +935,7 @@ class BranchAndBound:
         self.stats_dp = {"build_s": clock.elapsed(), "root_plain": root_bound,
                          "root_dp": root_dp, "used": keep}
         self.dp = dp if keep else None
-        self._dp_idle = (dp, root_dp / DP_SHARE) if above and not keep else None
-        return keep
+        return (dp, root_dp / DP_SHARE) if above and not keep else None
 
     def _exact_t(self, node: _Node) -> np.ndarray:
         """The node's exact times: its own, or its parent's (an expanded node,
