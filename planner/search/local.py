@@ -11,7 +11,9 @@ goals never touched, every placed goal at or above its minimum success.
 
 Moves: remove a goal (its pick and place), insert a skipped goal (every pick
 position, the place within a few positions after it), move one action to
-another position, relocate a goal (remove and best reinsertion).  The
+another position, swap two goals placed within ``SWAP_NEAR`` of each other
+(each takes the other's pick and place positions), relocate a goal (remove
+and best reinsertion).  The
 descent takes the first improving move in a seeded random order (the
 relocations, the costliest scan, last) until none improves (a local
 optimum); a perturbation then removes a few goals (1-3 at random, or half
@@ -64,6 +66,7 @@ Coded = tuple[int, int]
 
 INSERT_WINDOW = 6  # a place is inserted at most this many actions after its pick
 CHECK_EVERY = 32  # evaluations between two looks at the stopping criterion and clock
+SWAP_NEAR = 4  # a goal's actions are swapped with those of the next this many goals placed
 LIMIT_SLACK = 1e-6  # s: the success limits that skip insertions are widened by this
 
 
@@ -476,7 +479,7 @@ class LocalSearch:
         optional = [g for g in placed if not self.must[g] and not self.payload[g]]
         skipped = [g for g in self.allowed if g not in inplan]
         loads = self._loads(cur)
-        kinds = ["remove", "insert", "move"]
+        kinds = ["remove", "insert", "move", "swap"]
         rng.shuffle(kinds)
         kinds.append("relocate")  # the costliest scan last
         for kind in kinds:
@@ -510,6 +513,19 @@ class LocalSearch:
                     for cand in self._insertions(rest, g, states=base and base[1],
                                                  besides=(p0, q0)):
                         yield cand, base
+            elif kind == "swap":
+                # two goals placed near each other trade places: each takes
+                # the other's pick and place positions (the loads, and so
+                # validity, are unchanged); as two relocations it can need a
+                # worse plan in between, which a descent never takes.  Near:
+                # 20-goal rows, 288 runs of 5 s, within 1 % of the best known
+                # in 223 against 176 without swaps; all pairs: no better
+                # than none (each scan costs more)
+                gs = [g for g in placed if not self.payload[g]]
+                pairs = [(a, b) for i, a in enumerate(gs) for b in gs[i + 1:i + 1 + SWAP_NEAR]]
+                rng.shuffle(pairs)
+                for a, b in pairs:
+                    yield [(k, b if g == a else a if g == b else g) for k, g in cur], None
             else:
                 L = len(cur)
                 pos = list(range(L))

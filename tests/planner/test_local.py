@@ -297,6 +297,77 @@ def test_the_success_limit_filter_leaves_insertions_out():
     assert total > 0
 
 
+def _near_swaps(ls, plan):
+    """Every exchange of two goals placed within SWAP_NEAR places of each
+    other (payload goals, which have no pick, left out), made here from the
+    plan's place order."""
+    from planner.search import local
+
+    placed = [g for k, g in plan if k == 1 and not ls.payload[g]]
+    out = set()
+    for i, a in enumerate(placed):
+        for b in placed[i + 1:i + 1 + local.SWAP_NEAR]:
+            out.add(tuple((k, {a: b, b: a}.get(g, g)) for k, g in plan))
+    return out
+
+
+def _quiet(ls):
+    ls._clock, ls._stop, ls._deadline, ls._next_check = None, None, None, 10**9
+    ls.evaluations = 0
+    return ls
+
+
+@pytest.mark.parametrize("capacity", [1, 2, 3])
+def test_the_neighbourhood_holds_every_near_swap_and_each_is_valid(capacity):
+    """Each goal's actions swap places with those of each of the next
+    SWAP_NEAR goals placed: all of them in the scan, all valid (the loads do
+    not change), with and without a payload goal, which is never swapped."""
+    seen = 0
+    for k in range(4):
+        doc = random_document(12, seed=700 + k, samples=20, capacity=capacity,
+                              minutes_per_goal=6.0)
+        if k % 2:
+            doc["robot"]["payload"] = [doc["items"][0]["id"]]
+        inst = Instance.build(parse_scenario(doc))
+        ls = _quiet(LocalSearch(inst, seed=k))
+        plan = greedy_plan(inst)
+        assert ls.cost(plan) is not None
+        scan = {tuple(c) for c, _ in ls._neighbours(plan, ls.states(plan))}
+        swaps = _near_swaps(ls, plan)
+        assert swaps <= scan
+        assert all(ls.valid(list(c)) for c in swaps)
+        n_placed = sum(1 for kind, g in plan if kind == 1 and not ls.payload[g])
+        if n_placed > 5:  # the far pairs are not in the scan unless they are other moves
+            assert len(swaps) < n_placed * (n_placed - 1) // 2
+        seen += len(swaps)
+    assert seen > 40
+
+
+def test_a_descent_ends_where_no_near_swap_improves_and_swaps_reach_further(monkeypatch):
+    """A descent's local optimum has no cheaper near swap; a descent without
+    swaps (SWAP_NEAR 0) ends, on some 12-goal instances, where a swap is
+    cheaper: the swap finds what the other moves cannot."""
+    from planner.search import local
+
+    further = 0
+    for seed in range(6):
+        inst = Instance.build(random_scenario(12, seed, samples=100, window_minutes=(10.0, 25.0)))
+        start = greedy_plan(inst)
+        ends = {}
+        for near in (local.SWAP_NEAR, 0):
+            monkeypatch.setattr(local, "SWAP_NEAR", near)
+            ls = _quiet(LocalSearch(inst, seed=seed))
+            ends[near] = (ls,) + ls._descend(list(start), ls.cost(start))
+        monkeypatch.undo()
+        ls, cur, c = ends[local.SWAP_NEAR]
+        assert all(ls.cost(list(s)) is None or ls.cost(list(s)) >= c - 1e-9 * max(1.0, c)
+                   for s in _near_swaps(ls, cur))
+        ls, cur, c = ends[0]
+        further += any(ls.cost(list(s)) is not None and ls.cost(list(s)) < c - 1e-6
+                       for s in _near_swaps(ls, cur))
+    assert further > 0
+
+
 def test_capacity_one_never_carries_two():
     doc = random_document(6, seed=4, samples=120, capacity=1, minutes_per_goal=3.0)
     inst = Instance.build(parse_scenario(doc))
