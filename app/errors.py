@@ -19,7 +19,7 @@ from fastapi.responses import JSONResponse, Response
 from sqlalchemy import exc as sa_exc
 from starlette.exceptions import HTTPException as StarletteHTTPException
 
-from planner.scenario import ScenarioError, format_loc
+from planner.scenario import ScenarioError, format_loc, shown_value
 
 log = logging.getLogger("fetchwise.app")
 
@@ -126,9 +126,18 @@ def request_loc(loc: tuple[Any, ...] | list[Any]) -> str:
 
 
 def _validation_message(e: dict) -> str:
+    """pydantic's message, with the value the client sent where it is one
+    (``Input should be a valid integer, unable to parse string as an
+    integer (got "x")``), as the command line's messages have it."""
     msg = str(e.get("msg", "invalid"))
     if msg.startswith("Value error, "):
         msg = msg[len("Value error, "):]
+    if "input" in e and e.get("type") != "missing" and "(got " not in msg \
+            and not isinstance(e["input"], (dict, list, tuple)):
+        shown = shown_value(e["input"])
+        if len(shown) > 80:
+            shown = shown[:77] + "..."
+        msg = f"{msg} (got {shown})"
     return msg
 
 

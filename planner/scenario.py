@@ -404,7 +404,9 @@ def _num(v: Any) -> str:
     return str(v)
 
 
-def _shown(v: Any) -> str:
+def shown_value(v: Any) -> str:
+    """A value as error messages show it after "got": numbers as written
+    (1200, not 1200.0), anything else as JSON."""
     if isinstance(v, int) and not isinstance(v, bool):
         return _num(v)
     if isinstance(v, float) and math.isfinite(v):
@@ -492,7 +494,7 @@ def _message(e: Any) -> str:
         msg = e["msg"]
     inp = e.get("input")
     if t != "missing" and not isinstance(inp, (dict, list, tuple)):
-        msg = f"{msg} (got {_shown(inp)})"
+        msg = f"{msg} (got {shown_value(inp)})"
     return msg
 
 

@@ -298,6 +298,31 @@ def test_approve_and_read_the_approval(api):
     assert count(api, Approval) == 1
 
 
+def test_a_422_of_the_request_names_the_field_and_the_value(queued_api):
+    """Like the command line's messages: the field's path and what was sent
+    (a long value cut short); a missing field has no value to show."""
+    api = queued_api
+    sid = make(api).json()["id"]
+    r = api.get(f"{V}/sessions?limit=0")
+    assert r.status_code == 422
+    (e,) = r.json()["errors"]
+    assert e["loc"] == "query.limit" and e["msg"].endswith("(got \"0\")"), e  # as sent: text
+    r = api.get(f"{V}/sessions", params={"limit": "many<b>"})
+    (e,) = r.json()["errors"]
+    assert e["loc"] == "query.limit" and e["msg"].endswith('(got "many<b>")'), e
+    r = api.post(f"{V}/sessions/{sid}/approve", role="operator", json={"revision": 0, "choice": "x"})
+    assert r.status_code == 422
+    (e,) = r.json()["errors"]
+    assert e["loc"] == "choice" and e["msg"].endswith('(got "x")'), e
+    r = api.post(f"{V}/sessions/{sid}/approve", role="operator", json={"choice": 1})
+    (e,) = r.json()["errors"]
+    assert e["loc"] == "revision" and "(got" not in e["msg"], e
+    r = api.post(f"{V}/sessions/{sid}/approve", role="operator",
+                 json={"revision": 0, "choice": "9" * 200})
+    (e,) = r.json()["errors"]
+    assert e["loc"] == "choice" and e["msg"].endswith('...)') and len(e["msg"]) < 250, e
+
+
 def test_approving_an_infeasible_revision_is_409(api):
     sid = make(api).json()["id"]
     with api.db() as db:
