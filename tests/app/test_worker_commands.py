@@ -1,6 +1,6 @@
 """The service's commands as a person runs them: ``fetchwise db upgrade``,
 ``admin create-user`` / ``create-token`` (only the token on stdout), usage
-errors (exit 2), and ``fetchwise serve`` on loopback with a job's live
+errors (exit 2), the pool size of ``fetchwise worker``, and ``fetchwise serve`` on loopback with a job's live
 events (SSE through a real uvicorn: httpx's in-process transport buffers
 streams)."""
 
@@ -158,3 +158,29 @@ def test_serve_streams_a_jobs_events_until_done(tmp_path):
     finally:
         server.terminate()
         assert server.wait(15) is not None
+
+
+def test_the_workers_pool_size_follows_the_cpus_the_process_may_use(monkeypatch):
+    """fetchwise worker without FETCHWISE_WORKERS sizes each review's pool as
+    the CPUs this process may use (usable_cpus: affinity, a container's CPU
+    quota) over its processes, at least 1; a FETCHWISE_WORKERS given is kept.
+    (Stopped at the immediate-mode check, right after the sizing.)"""
+    import os
+
+    from app import commands
+    from app.config import Settings
+
+    for v in commands.THREAD_VARS:
+        monkeypatch.setenv(v, "1")  # no re-exec
+    monkeypatch.setenv("FETCHWISE_HUEY_IMMEDIATE", "1")
+    monkeypatch.setenv("FETCHWISE_WORKER_NICE", "0")
+    monkeypatch.setattr("app.ops.setup_logging", lambda *a, **k: None)  # this process's logging stays
+    for cpus, processes, want in ((6, 2, "3"), (7, 2, "3"), (2, 1, "2"), (1, 4, "1")):
+        monkeypatch.delenv("FETCHWISE_WORKERS", raising=False)
+        monkeypatch.setattr(commands, "usable_cpus", lambda: cpus)
+        assert commands.cmd_worker(Settings(), processes=processes, reaper=False,
+                                   argv=[]) == commands.EXIT_USAGE
+        assert os.environ["FETCHWISE_WORKERS"] == want, (cpus, processes)
+    monkeypatch.setenv("FETCHWISE_WORKERS", "5")
+    commands.cmd_worker(Settings(), processes=2, reaper=False, argv=[])
+    assert os.environ["FETCHWISE_WORKERS"] == "5"
