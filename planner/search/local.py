@@ -519,8 +519,8 @@ class LocalSearch:
                 # validity, are unchanged); as two relocations it can need a
                 # worse plan in between, which a descent never takes.  Near:
                 # 20-goal rows, 288 runs of 5 s, within 1 % of the best known
-                # in 223 against 176 without swaps; all pairs: no better
-                # than none (each scan costs more)
+                # in 202 against 163 without swaps; all pairs: no better
+                # than none (each scan costs more); docs/model.md, section 6
                 gs = [g for g in placed if not self.payload[g]]
                 pairs = [(a, b) for i, a in enumerate(gs) for b in gs[i + 1:i + 1 + SWAP_NEAR]]
                 rng.shuffle(pairs)
