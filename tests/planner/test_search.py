@@ -38,9 +38,16 @@ def test_incumbent_from_the_first_step(big):
 
 
 def test_more_nodes_never_give_a_worse_plan(big):
-    costs = [solve(big, node_limit=n).best.cost for n in (1, 30, 300, 3000)]
+    """The branch and bound's own anytime property.  Without local_search=False
+    the local search's interlude starts after a probe measured in seconds,
+    so which node limits see its plan depends on the machine's speed: a
+    smaller limit on a stalled machine can get the local search's plan and a
+    larger one not (the likeliest cause of one failure in a loaded CI run,
+    which passed when run again)."""
+    costs = [solve(big, node_limit=n, local_search=False).best.cost for n in (1, 30, 300, 3000)]
     assert all(b <= a + 1e-9 for a, b in zip(costs, costs[1:]))
-    bounds = [solve(big, node_limit=n).lower_bound for n in (1, 300)]
+    assert costs[-1] < costs[0]
+    bounds = [solve(big, node_limit=n, local_search=False).lower_bound for n in (1, 300)]
     assert bounds[0] <= bounds[1] + 1e-9
 
 
