@@ -42,8 +42,8 @@ def test_more_nodes_never_give_a_worse_plan(big):
     the local search's interlude starts after a probe measured in seconds,
     so which node limits see its plan depends on the machine's speed: a
     smaller limit on a stalled machine can get the local search's plan and a
-    larger one not (the likeliest cause of one failure in a loaded CI run,
-    which passed when run again)."""
+    larger one not (the likeliest cause of its one failure, in a CI run
+    of a fresh clone on a loaded machine; it passed in every other run)."""
     costs = [solve(big, node_limit=n, local_search=False).best.cost for n in (1, 30, 300, 3000)]
     assert all(b <= a + 1e-9 for a, b in zip(costs, costs[1:]))
     assert costs[-1] < costs[0]
