@@ -19,7 +19,7 @@ from fastapi.responses import JSONResponse, Response
 from sqlalchemy import exc as sa_exc
 from starlette.exceptions import HTTPException as StarletteHTTPException
 
-from planner.scenario import ScenarioError, format_loc, shown_value
+from planner.scenario import ScenarioError, format_loc, with_value
 
 log = logging.getLogger("fetchwise.app")
 
@@ -132,13 +132,7 @@ def _validation_message(e: dict) -> str:
     msg = str(e.get("msg", "invalid"))
     if msg.startswith("Value error, "):
         msg = msg[len("Value error, "):]
-    if "input" in e and e.get("type") != "missing" and "(got " not in msg \
-            and not isinstance(e["input"], (dict, list, tuple)):
-        shown = shown_value(e["input"])
-        if len(shown) > 80:
-            shown = shown[:77] + "..."
-        msg = f"{msg} (got {shown})"
-    return msg
+    return with_value(msg, e, max_len=80) if "input" in e else msg
 
 
 def is_page(request: Request) -> bool:

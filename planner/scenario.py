@@ -404,14 +404,27 @@ def _num(v: Any) -> str:
     return str(v)
 
 
-def shown_value(v: Any) -> str:
-    """A value as error messages show it after "got": numbers as written
-    (1200, not 1200.0), anything else as JSON."""
+def _shown(v: Any) -> str:
     if isinstance(v, int) and not isinstance(v, bool):
         return _num(v)
     if isinstance(v, float) and math.isfinite(v):
         return _num(v)
     return json.dumps(v, default=str)
+
+
+def with_value(msg: str, e: Any, max_len: Optional[int] = None) -> str:
+    """``msg`` of the pydantic error ``e`` with `` (got value)``, the value
+    sent (numbers as written: 1200, not 1200.0; anything else as JSON, cut
+    to ``max_len`` characters), unless the field is missing, the value is
+    an object or a list, or the message shows it already.  The command
+    line's messages and the API's 422s both say it so."""
+    inp = e.get("input")
+    if e.get("type") == "missing" or isinstance(inp, (dict, list, tuple)) or "(got " in msg:
+        return msg
+    shown = _shown(inp)
+    if max_len is not None and len(shown) > max_len:
+        shown = shown[:max_len - 3] + "..."
+    return f"{msg} (got {shown})"
 
 
 def format_loc(loc: tuple[Any, ...]) -> str:
@@ -492,10 +505,7 @@ def _message(e: Any) -> str:
         msg = _TYPE_MESSAGES[t]
     else:
         msg = e["msg"]
-    inp = e.get("input")
-    if t != "missing" and not isinstance(inp, (dict, list, tuple)):
-        msg = f"{msg} (got {shown_value(inp)})"
-    return msg
+    return with_value(msg, e)
 
 
 def _errors(err: ValidationError) -> list[Any]:

@@ -55,6 +55,13 @@ def _run(inst, rounds=ROUNDS, **kw):
     return local_search(inst, [greedy_plan(inst)], max_rounds=rounds, **kw)
 
 
+def _quiet(ls):
+    """A LocalSearch whose moves can be tried outside run(): no clock, no stop."""
+    ls._clock, ls._stop, ls._deadline, ls._next_check = None, None, None, 10**9
+    ls.evaluations = 0
+    return ls
+
+
 def _check_constraints(inst, actions):
     ev = evaluate(inst, actions)
     assert ev.feasible, ev.violations
@@ -168,7 +175,7 @@ def test_costs_and_early_exits_are_those_of_the_branch_and_bound(k):
 
     inst = Instance.build(instance(k))
     ls, bb = LocalSearch(inst, seed=k), BranchAndBound(inst)
-    ls._clock, ls._stop, ls._deadline, ls._next_check = None, None, None, 10**9
+    _quiet(ls)
     rng = np.random.default_rng(k)
     best = _run(inst, rounds=5).actions
     starts = [best] + [p for p in (ls._perturb(best) for _ in range(8)) if ls.cost(p) is not None]
@@ -243,7 +250,7 @@ def test_insertions_left_out_by_the_success_limits_all_fail(k):
     0.9 (that some are left out: the test after the next)."""
     inst = Instance.build(instance(k))
     ls = LocalSearch(inst, seed=k)
-    ls._clock, ls._stop, ls._deadline, ls._next_check = None, None, None, 10**9
+    _quiet(ls)
     best = _run(inst, rounds=5).actions
     plans = [best] + [p for p in (ls._perturb(best) for _ in range(10)) if ls.cost(p) is not None]
     for plan in plans:
@@ -309,12 +316,6 @@ def _near_swaps(ls, plan):
         for b in placed[i + 1:i + 1 + local.SWAP_NEAR]:
             out.add(tuple((k, {a: b, b: a}.get(g, g)) for k, g in plan))
     return out
-
-
-def _quiet(ls):
-    ls._clock, ls._stop, ls._deadline, ls._next_check = None, None, None, 10**9
-    ls.evaluations = 0
-    return ls
 
 
 @pytest.mark.parametrize("capacity", [1, 2, 3])
