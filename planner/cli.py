@@ -1251,8 +1251,9 @@ def _add_simulation(p: argparse.ArgumentParser) -> None:
 def _add_workers(p: argparse.ArgumentParser) -> None:
     p.add_argument("--workers", type=_positive_int, metavar="K",
                    help="processes for the re-solves (default: one per CPU it may use, at most one "
-                        "per re-solve); with 2 or more, from 16 goals a second local search "
-                        "runs beside the first")
+                        "per re-solve); with 2 or more, from 9 to 15 goals the local search runs "
+                        "in a second process beside the branch and bound, from 16 goals a second "
+                        "local search beside the first")
 
 
 def make_parser() -> argparse.ArgumentParser:
@@ -1278,7 +1279,8 @@ def make_parser() -> argparse.ArgumentParser:
                         "(or with --json)")
     p.add_argument("--workers", type=_positive_int, metavar="K",
                    help="processes for the solve (default: one per CPU it may use); with 2 or more, "
-                        "from 16 goals a second local search runs beside the first")
+                        "from 9 to 15 goals the local search runs in a second process beside the "
+                        "branch and bound, from 16 goals a second local search beside the first")
     p.set_defaults(func=cmd_solve)
 
     p = sub.add_parser("review", help="diverse plans, sensitivity and skipped goals",

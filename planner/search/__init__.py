@@ -148,10 +148,14 @@ def solve(problem: Instance | Scenario, *, time_limit: Optional[float] = None,
     list for what is left of the limits: the answer is never worse than the
     local search's, and only the branch and bound proves.
 
-    ``workers`` (None: :func:`usable_cpus`): with two or more, an instance
-    of at least ``LOCAL_BIG_GOALS`` goals has a second local search (the
-    next seed) run beside the interlude's in a forked process (see
-    ``local.Helper``); its plans are reported and offered the same way."""
+    ``workers`` (None: :func:`usable_cpus`): with two or more, the local
+    search needs no interlude: from ``LOCAL_MIN_GOALS`` to
+    ``LOCAL_BIG_GOALS`` goals it runs in a forked process (see
+    ``local.Helper``) beside the branch and bound, from
+    ``LOCAL_BESIDE_AFTER_S`` until the branch and bound ends (or it
+    stagnates), and its plans
+    are offered and reported as they come; from ``LOCAL_BIG_GOALS`` goals a
+    second local search (the next seed) runs beside the interlude's."""
     inst = problem if isinstance(problem, Instance) else Instance.build(problem)
     clock = Clock()
     crit = [c for c in (stop,
@@ -172,9 +176,14 @@ def solve(problem: Instance | Scenario, *, time_limit: Optional[float] = None,
                            incumbent_actions=greedy, incumbents=seeds, clock=clock)
     else:
         cores = workers if workers is not None else usable_cpus()
-        helper = cores >= 2 and inst.n_goals >= LOCAL_BIG_GOALS
-        result = _solve_with_local_search(inst, bnb, greedy, seeds, time_limit, criterion,
-                                          stop, callbacks, collect_band, clock, helper)
+        # (a daemonic process, e.g. a pool's worker, may have no children)
+        second = cores >= 2 and not multiprocessing.current_process().daemon
+        if second and inst.n_goals < LOCAL_BIG_GOALS:
+            result = _solve_beside(inst, bnb, greedy, seeds, time_limit, criterion, callbacks,
+                                   collect_band, clock)
+        else:
+            result = _solve_with_local_search(inst, bnb, greedy, seeds, time_limit, criterion,
+                                              stop, callbacks, collect_band, clock, second)
     if result.status == Status.INFEASIBLE and explain:
         budget = None if time_limit is None else max(0.05, time_limit - clock.elapsed())
         result.infeasibility = explain_infeasibility(
@@ -256,6 +265,59 @@ def _solve_with_local_search(inst: Instance, bnb: BranchAndBound, greedy, seeds,
                      interlude=(probe, interlude), clock=clock)
 
 
+LOCAL_BESIDE_AFTER_S = 0.25  # the local search beside the branch and bound starts after this
+LOCAL_BESIDE_STAGNATION = 4  # it stops after this many times the interlude's rounds without gain
+
+
+def _solve_beside(inst: Instance, bnb: BranchAndBound, greedy, seeds, time_limit, criterion,
+                  callbacks, collect_band, clock) -> SolveResult:
+    """The branch and bound, with the local search in a forked process beside
+    it (``local.Helper``, the seed the interlude's would have) from
+    ``LOCAL_BESIDE_AFTER_S`` (most instances of up to a dozen goals are
+    proven before) until the branch and bound ends, what is left of the
+    time limit, or ``LOCAL_BESIDE_STAGNATION`` times the interlude's rounds
+    without gain: every plan the local search improves to is offered to the
+    branch and bound as an incumbent (and so reported) at its next look at
+    its stopping criteria, and what it sent until it was stopped at the
+    end.  Unlike the interlude, the branch and bound never waits, and the
+    local search may run longer (its stagnation is what frees the second
+    core: on a shared host two busy processes slow each other).  Where no
+    process can be had, the branch and bound goes on alone."""
+    from .local import Helper, LocalSearch
+
+    div = inst.scenario.diversity
+    cb = _Once(callbacks) if callbacks is not None else None
+    side: list = [None, False]  # the helper, and whether starting one failed
+
+    def beside(elapsed: float, last: bool) -> list:
+        h = side[0]
+        if last:
+            side[0] = None
+            return [] if h is None else [actions for _, actions in h.close()]
+        if h is None:
+            if side[1] or elapsed < LOCAL_BESIDE_AFTER_S:
+                return []
+            left = None if time_limit is None else time_limit - clock.elapsed()
+            if left is not None and left <= 0:
+                return []
+            try:
+                h = side[0] = Helper(inst, [greedy], seed=LocalSearch.default_seed(inst),
+                                     time_limit=left,
+                                     stagnation=LOCAL_BESIDE_STAGNATION * local_stagnation(inst))
+            except OSError:  # no process to be had (a limit on processes): the B&B alone
+                side[1] = True
+                return []
+        return [actions for _, actions in h.poll()]
+
+    try:
+        return bnb.solve(stop=criterion, callbacks=cb, band=div.band, band_limit=div.band_limit,
+                         collect_band=collect_band, incumbent_actions=greedy, incumbents=seeds,
+                         beside=beside, clock=clock)
+    finally:
+        if side[0] is not None:
+            side[0].close()
+
+
 def _run_local_search(inst: Instance, greedy, time_limit, stop, callbacks: Optional[Callbacks],
                       clock: Clock, at: Progress, helper: bool = False) -> list:
     """The local search of the interlude, and its helper's beside it when
@@ -296,7 +358,7 @@ def _run_local_search(inst: Instance, greedy, time_limit, stop, callbacks: Optio
     budget = local_budget(inst, time_limit)
     side = None
     try:
-        if helper and not multiprocessing.current_process().daemon:  # (no children allowed)
+        if helper:
             try:
                 side = Helper(inst, [greedy], seed=ls.seed + 1, time_limit=budget,
                               stagnation=local_stagnation(inst))

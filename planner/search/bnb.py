@@ -451,6 +451,7 @@ class BranchAndBound:
               incumbent_actions: Optional[list[tuple[int, int]]] = None,
               incumbents: Sequence[Sequence[tuple[int, int]]] = (),
               interlude: Optional[tuple[float, Callable[[Progress], Sequence]]] = None,
+              beside: Optional[Callable[[float, bool], Sequence]] = None,
               clock: Optional[Clock] = None) -> SolveResult:
         """Best first from the root; ``incumbent_actions`` and ``incumbents``
         are plans (coded actions) offered before the first expansion, e.g. a
@@ -459,7 +460,12 @@ class BranchAndBound:
         ``interlude`` (seconds, fn): once the search has run that long and is
         not done, ``fn(progress)`` is called once (e.g. a local search) and
         every plan it returns is offered as an incumbent; the search then goes
-        on with its open list as it was (no restart).  ``clock``: the caller's,
+        on with its open list as it was (no restart).  ``beside``: a search
+        running beside this one (e.g. a local search in another process):
+        ``beside(elapsed, False)`` is called every STOP_EVERY expansions and
+        ``beside(elapsed, True)`` once at the end (it is to stop then), and
+        every plan it returns (those found since the last call) is offered
+        as an incumbent.  ``clock``: the caller's,
         so that times and time limits count from its start (default: a new one)."""
         inst = self.inst
         clock = clock or Clock()
@@ -812,6 +818,11 @@ class BranchAndBound:
                 for seed in fn(progress()):
                     self._seed(seed, offer)
                 el = clock.elapsed()
+            if beside is not None and nodes >= next_check:
+                for seed in beside(el, False):
+                    self._seed(seed, offer)
+                if stop is None:
+                    next_check = nodes + STOP_EVERY
             if stop is not None and (nodes >= next_check or nodes >= node_cap):
                 next_check = nodes + STOP_EVERY
                 pr = progress()
@@ -868,6 +879,9 @@ class BranchAndBound:
                 diving = min(kids, key=lambda c: (c.bound, -c.depth))
                 diving.dive = True
 
+        if beside is not None:  # what it found until it stopped
+            for seed in beside(clock.elapsed(), True):
+                self._seed(seed, offer)
         finished = True
         if status is None:
             unproven = bool(open_heap) or shed_lb < best_cost - 1e-9 * max(1.0, abs(best_cost))

@@ -86,6 +86,11 @@ class _Stopped(Exception):
 
 
 class LocalSearch:
+    @staticmethod
+    def default_seed(inst: Instance) -> int:
+        """The scenario's simulation seed: the same inputs, the same search."""
+        return int(getattr(inst.scenario.simulation, "seed", 0))
+
     def __init__(self, inst: Instance, *, seed: Optional[int] = None):
         self.inst = inst
         G = inst.n_goals
@@ -113,7 +118,7 @@ class LocalSearch:
         self.allowed = [g for g in range(G) if not skip[g]]
         self.required = [g for g in range(G) if self.must[g] or self.payload[g]]
         if seed is None:
-            seed = int(getattr(inst.scenario.simulation, "seed", 0))
+            seed = self.default_seed(inst)
         self.seed = seed
         self.rng = random.Random(seed)
         self.t0 = np.full(self.N, inst.start_time)
@@ -608,7 +613,7 @@ class Helper:
     handle: the helper ignores it, and ``close`` ends it."""
 
     def __init__(self, inst: Instance, initial: Sequence[Sequence[Coded]], *, seed: int,
-                 time_limit: float, stagnation: Optional[int]):
+                 time_limit: Optional[float], stagnation: Optional[int]):
         ctx = multiprocessing.get_context("fork")
         self._recv, send = ctx.Pipe(duplex=False)
         self.best: Optional[tuple[float, list[Coded]]] = None  # (cost, actions)

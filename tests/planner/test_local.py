@@ -415,23 +415,43 @@ def test_stops_on_cancel():
         evaluate(inst, _to_actions(inst, r.actions)).cost, rel=1e-9)
 
 
+@pytest.mark.parametrize("workers", [1, 2])
 @pytest.mark.parametrize("seed", [0, 1, 2])
-def test_solve_with_local_search_is_exact(monkeypatch, seed):
-    # a probe too short to prove anything: the local search runs, then the
-    # branch and bound proves the same optimum as without it
+def test_solve_with_local_search_is_exact(monkeypatch, seed, workers):
+    # a probe too short to prove anything: the local search runs (one
+    # worker: in the interlude; two: in a helper process beside the branch
+    # and bound), then the branch and bound proves the same optimum as
+    # without it
     import planner.search as search
 
     import planner.search.local as local
 
     monkeypatch.setattr(search, "LOCAL_PROBE_S", 1e-6)
-    runs = []
+    monkeypatch.setattr(search, "LOCAL_BESIDE_AFTER_S", 0.0)
+    runs, made = [], []
     run = local.LocalSearch.run
     monkeypatch.setattr(local.LocalSearch, "run",
                         lambda self, *a, **kw: runs.append(1) or run(self, *a, **kw))
+
+    class Recorded(local.Helper):
+        def __init__(self, *a, **kw):
+            super().__init__(*a, **kw)
+            made.append((self, kw))
+
+    monkeypatch.setattr(local, "Helper", Recorded)
     inst = Instance.build(random_scenario(9, seed, samples=150))
     seen = []
-    a = solve(inst, callbacks=FunctionCallbacks(seen.append))
-    assert runs == [1], "the local search runs once, in the interlude"
+    a = solve(inst, callbacks=FunctionCallbacks(seen.append), workers=workers)
+    if workers == 1:
+        assert runs == [1] and not made, "the local search runs once, in the interlude"
+    else:
+        # (the helper's own run is in its process: not counted here)
+        assert not runs, "no interlude"
+        (h, kw), = made
+        assert kw["seed"] == LocalSearch(inst).seed
+        assert kw["stagnation"] == search.LOCAL_BESIDE_STAGNATION * search.local_stagnation(inst)
+        assert kw["time_limit"] is None, "no time limit: it runs as long as the B&B or stagnates"
+        assert h._proc.exitcode is not None, "closed and reaped"
     b = solve(inst, local_search=False)
     assert a.status == b.status == Status.OPTIMAL
     assert a.best.cost == pytest.approx(b.best.cost, rel=1e-9)
@@ -482,7 +502,7 @@ def test_solve_answer_is_at_least_as_good_as_local_search_at_a_cap(monkeypatch):
 
     monkeypatch.setattr(local.LocalSearch, "run", recorded)
     monkeypatch.setattr(__import__("planner.search", fromlist=["x"]), "LOCAL_PROBE_S", 1e-6)
-    r = solve(inst, local_search=True, time_limit=3.0)
+    r = solve(inst, local_search=True, time_limit=3.0, workers=1)  # (the interlude's)
     assert found, "the local search reported no plan"
     assert r.best is not None and r.best.feasible
     assert r.best.cost <= min(found) + 1e-9 * min(found)
@@ -655,14 +675,24 @@ def test_solve_runs_a_helper_from_16_goals_on_two_cores_and_keeps_its_plans(monk
     # than anything reported
     assert r.best.cost <= h.best[0] + 1e-9 * h.best[0]
     assert r.best.cost <= min(incumbents) + 1e-9 * min(incumbents)
-    # below 16 goals, none (with a probe too short to prove it: the local
-    # search runs)
+    # below 16 goals, no interlude: the local search runs in the helper
+    # alone, beside the branch and bound, with the interlude's seed, for
+    # what is left of the time limit (or until it stagnates)
     made.clear()
     monkeypatch.setattr(search, "LOCAL_PROBE_S", 1e-6)
     runs = []
     run = local.LocalSearch.run
     monkeypatch.setattr(local.LocalSearch, "run",
                         lambda self, *a, **kw: runs.append(1) or run(self, *a, **kw))
-    solve(Instance.build(random_scenario(15, 2, samples=150, window_minutes=(10.0, 25.0))),
-          time_limit=2.0, workers=2)
-    assert runs and not made
+    small = Instance.build(random_scenario(15, 2, samples=150, window_minutes=(10.0, 25.0)))
+    r = solve(small, time_limit=2.0, workers=workers)
+    if (workers if workers is not None else cpus) == 1:
+        assert runs and not made
+        return
+    assert not runs
+    (h, seed, budget), = made
+    assert seed == LocalSearch(small).seed
+    assert 2.0 - search.LOCAL_BESIDE_AFTER_S - 0.5 < budget <= 2.0 - search.LOCAL_BESIDE_AFTER_S
+    assert h._proc.exitcode is not None, "closed and reaped"
+    assert h.best is not None, "nothing came back from it"
+    assert r.best.cost <= h.best[0] + 1e-9 * h.best[0]

@@ -246,6 +246,45 @@ def test_interlude_offers_plans_mid_search_without_restarting():
     assert r.nodes <= plain.nodes
 
 
+def test_a_search_beside_is_asked_every_few_expansions_and_its_plans_become_incumbents():
+    # BranchAndBound.solve(beside=fn), where solve() polls the local search
+    # of its second process: fn(elapsed, False) every STOP_EVERY expansions,
+    # fn(elapsed, True) once at the end; a plan it returns is the incumbent from that call on, and
+    # the search (which never waits for it) proves the same optimum
+    from planner.search.bnb import STOP_EVERY, BranchAndBound
+
+    inst = Instance.build(random_scenario(9, 4, samples=150))
+    plain = BranchAndBound(inst).solve()
+    assert plain.status == Status.OPTIMAL and plain.nodes > 4 * STOP_EVERY
+    coded = [(0 if k == "pick" else 1, inst.goal_ids.index(g)) for k, g in plain.best.actions]
+    calls, seen = [], []
+
+    class Rec(Callbacks):
+        def on_incumbent(self, cost, progress):
+            seen.append((progress.nodes, cost))
+
+    ends = []
+
+    def fn(elapsed, last):
+        ends.append(last)
+        calls.append(elapsed)
+        return [coded, [(1, 0)]] if len(calls) == 3 else []  # and a plan that is not valid
+
+    r = BranchAndBound(inst).solve(callbacks=Rec(), beside=fn)
+    assert r.status == Status.OPTIMAL
+    assert r.best.cost == pytest.approx(plain.best.cost, rel=1e-12)
+    # asked before the first expansion and every STOP_EVERY after it (once
+    # more if the heap's last entries are popped at a multiple), and at the end
+    assert (r.nodes - 1) // STOP_EVERY + 2 <= len(calls) <= r.nodes // STOP_EVERY + 2
+    assert all(a <= b for a, b in zip(calls, calls[1:])), "elapsed never goes back"
+    assert ends == [False] * (len(calls) - 1) + [True], "told to stop at the last call only"
+    # the optimum was the incumbent from the third call on: found at the
+    # expansions of that call, never improved on
+    assert seen[-1][1] == pytest.approx(plain.best.cost, rel=1e-12)
+    assert seen[-1][0] == 2 * STOP_EVERY
+    assert all(c > plain.best.cost for _, c in seen[:-1])
+
+
 @pytest.mark.parametrize("how", ["plain", "local search", "shedding"])
 def test_reported_lower_bound_never_goes_down_nor_past_the_optimum(how, monkeypatch):
     import planner.search as search
