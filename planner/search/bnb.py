@@ -55,7 +55,9 @@ DP_NODES_PER_S = 5000  # expansions a second, to weigh the table's build time in
 FULL_TABLE_BYTES = 256 * 2**20  # at most this much for the full-load rows (see _full_rows)
 FULL_EPS = 1e-7  # s: the full-load rows are widened by this (never tighter than exact)
 STOP_EPS = 1e-6  # s: a stop on a chain of legs counts this much less than a pick or a place
+SH_CACHE = 200_000  # states whose shares are kept (about 60 MiB at 8 locations)
 COMPACT_FROM = 256 * 2**20  # beyond this many bytes of times, open nodes keep float32 copies
+_min, _max = np.minimum.reduce, np.maximum.reduce
 _F32_UP = np.float32(np.inf)
 _F32_DOWN = np.float32(-np.inf)
 
@@ -291,6 +293,9 @@ class BranchAndBound:
         self.item_at = [int(x) for x in self.inst.item_loc]
         self.dest_at = [int(x) for x in self.inst.dest]
         self.use_shares = any((item[l] | dest[l]).bit_count() > 1 for l in locs)
+        # shares by (loc, picked, placed): the same state is reached by many
+        # orders (SH_CACHE entries at most, then no more are kept)
+        self.sh_cache: dict = {}
 
     def shares(self, loc: int, picked: int, placed: int) -> list[float]:
         """Each open action's share of the least cost of driving into its
@@ -341,7 +346,12 @@ class BranchAndBound:
         lb = accrued + self.base
         skipc, rw, ms, must = self.skipc, self.rw, self.ms, self.must
         if self.use_shares:
-            sh = self.shares(loc, picked, placed)
+            key = (loc, picked, placed)
+            sh = self.sh_cache.get(key)
+            if sh is None:
+                sh = self.shares(loc, picked, placed)
+                if len(self.sh_cache) < SH_CACHE:
+                    self.sh_cache[key] = sh
             il, de = self.item_at, self.dest_at
         full = None
         if self.use_full:
@@ -774,7 +784,7 @@ class BranchAndBound:
             th = threshold()
             kept = []
             for (cl, cp, cpl, cload, tn, a, action, order) in children:
-                lo, hi = float(tn.min()), float(tn.max())
+                lo, hi = float(_min(tn)), float(_max(tn))  # (no method wrappers: 2x faster)
                 bd = self.bound(cl, tn, cp, cpl, a, lo, hi, th)
                 if bd is None or bd > th:
                     self.stats_pruned += 1
