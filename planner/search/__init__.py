@@ -153,9 +153,9 @@ def solve(problem: Instance | Scenario, *, time_limit: Optional[float] = None,
     ``LOCAL_BIG_GOALS`` goals it runs in a forked process (see
     ``local.Helper``) beside the branch and bound, from
     ``LOCAL_BESIDE_AFTER_S`` until the branch and bound ends (or it
-    stagnates), and its plans
-    are offered and reported as they come; from ``LOCAL_BIG_GOALS`` goals a
-    second local search (the next seed) runs beside the interlude's."""
+    stagnates), and its plans are offered and reported as they come; from
+    ``LOCAL_BIG_GOALS`` goals a second local search (the next seed) runs
+    beside the interlude's."""
     inst = problem if isinstance(problem, Instance) else Instance.build(problem)
     clock = Clock()
     crit = [c for c in (stop,

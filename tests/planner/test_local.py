@@ -462,6 +462,28 @@ def test_solve_with_local_search_is_exact(monkeypatch, seed, workers):
     assert seen[-1].nodes == a.nodes
 
 
+def test_on_two_cores_no_helper_is_made_for_a_solve_done_before_its_delay(monkeypatch):
+    # most instances of up to a dozen goals are proven before
+    # LOCAL_BESIDE_AFTER_S: those fork nothing (a helper is made only by a
+    # solve that ran past it, which a slow machine may do)
+    import planner.search as search
+    import planner.search.local as local
+
+    made = []
+
+    class Recorded(local.Helper):
+        def __init__(self, *a, **kw):
+            super().__init__(*a, **kw)
+            made.append(self)
+
+    monkeypatch.setattr(local, "Helper", Recorded)
+    for seed in range(3):
+        r = solve(Instance.build(random_scenario(9, seed, samples=150)), workers=2)
+        assert r.status == Status.OPTIMAL
+        assert not made or r.elapsed_s >= search.LOCAL_BESIDE_AFTER_S, (seed, r.elapsed_s)
+        made.clear()
+
+
 def test_solve_probe_proves_small_instances_without_local_search(monkeypatch):
     import planner.search.local as local
 
