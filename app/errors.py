@@ -132,7 +132,7 @@ def _validation_message(e: dict) -> str:
     msg = str(e.get("msg", "invalid"))
     if msg.startswith("Value error, "):
         msg = msg[len("Value error, "):]
-    return with_value(msg, e, max_len=80) if "input" in e else msg
+    return with_value(msg, e, max_len=80)
 
 
 def is_page(request: Request) -> bool:

@@ -416,10 +416,12 @@ def with_value(msg: str, e: Any, max_len: Optional[int] = None) -> str:
     """``msg`` of the pydantic error ``e`` with `` (got value)``, the value
     sent (numbers as written: 1200, not 1200.0; anything else as JSON, cut
     to ``max_len`` characters), unless the field is missing, the value is
-    an object or a list, or the message shows it already.  The command
-    line's messages and the API's 422s both say it so."""
+    an object or a list, or the message shows it already (or the error
+    has no value: some of FastAPI's own).  The command line's messages and
+    the API's 422s both say it so."""
     inp = e.get("input")
-    if e.get("type") == "missing" or isinstance(inp, (dict, list, tuple)) or "(got " in msg:
+    if "input" not in e or e.get("type") == "missing" or isinstance(inp, (dict, list, tuple)) \
+            or "(got " in msg:
         return msg
     shown = _shown(inp)
     if max_len is not None and len(shown) > max_len:

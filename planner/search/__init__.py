@@ -170,20 +170,25 @@ def solve(problem: Instance | Scenario, *, time_limit: Optional[float] = None,
     greedy = greedy_plan(inst)
     if local_search is None:
         local_search = inst.n_goals >= LOCAL_MIN_GOALS
-    if not local_search:
-        result = bnb.solve(stop=criterion, callbacks=callbacks, band=div.band,
-                           band_limit=div.band_limit, collect_band=collect_band,
-                           incumbent_actions=greedy, incumbents=seeds, clock=clock)
-    else:
+    cb, interlude, beside = callbacks, None, None
+    if local_search:
         cores = workers if workers is not None else usable_cpus()
         # (a daemonic process, e.g. a pool's worker, may have no children)
         second = cores >= 2 and not multiprocessing.current_process().daemon
         if second and inst.n_goals < LOCAL_BIG_GOALS:
-            result = _solve_beside(inst, bnb, greedy, seeds, time_limit, criterion, callbacks,
-                                   collect_band, clock)
+            beside = _Beside(inst, greedy, time_limit, clock)
         else:
-            result = _solve_with_local_search(inst, bnb, greedy, seeds, time_limit, criterion,
-                                              stop, callbacks, collect_band, clock, second)
+            # the local search reports its plans itself, and they come back
+            # from the branch and bound when offered: reported once
+            cb = _Once(callbacks) if callbacks is not None else None
+            interlude = _interlude(inst, greedy, time_limit, stop, cb, clock, second)
+    try:
+        result = bnb.solve(stop=criterion, callbacks=cb, band=div.band, band_limit=div.band_limit,
+                           collect_band=collect_band, incumbent_actions=greedy,
+                           incumbents=seeds, interlude=interlude, beside=beside, clock=clock)
+    finally:
+        if beside is not None:
+            beside.close()
     if result.status == Status.INFEASIBLE and explain:
         budget = None if time_limit is None else max(0.05, time_limit - clock.elapsed())
         result.infeasibility = explain_infeasibility(
@@ -244,78 +249,72 @@ class _Once(Callbacks):
             self.inner.on_incumbent(cost, progress)
 
 
-def _solve_with_local_search(inst: Instance, bnb: BranchAndBound, greedy, seeds, time_limit,
-                             criterion, stop, callbacks, collect_band, clock,
-                             helper: bool = False) -> SolveResult:
-    """The branch and bound, with the local search in an interlude after a
-    short probe (most instances of up to a dozen goals are proven in it): the
-    local search runs ``local_budget`` seconds from the greedy plan, every
-    plan it finds is offered to the branch and bound as an incumbent, and
-    the branch and bound goes on with its open list (nothing is searched
-    twice)."""
-    div = inst.scenario.diversity
-    cb = _Once(callbacks) if callbacks is not None else None
-    probe = local_probe(inst, time_limit)
+def _interlude(inst: Instance, greedy, time_limit, stop, cb, clock, helper: bool) -> tuple:
+    """The branch and bound's interlude, after a short probe (most instances
+    of up to a dozen goals are proven in it): the local search runs
+    ``local_budget`` seconds from the greedy plan (with its helper beside it
+    when ``helper``), every plan it finds is offered to the branch and bound
+    as an incumbent, and the branch and bound goes on with its open list
+    (nothing is searched twice)."""
 
-    def interlude(at: Progress) -> list:
+    def fn(at: Progress) -> list:
         return _run_local_search(inst, greedy, time_limit, stop, cb, clock, at, helper)
 
-    return bnb.solve(stop=criterion, callbacks=cb, band=div.band, band_limit=div.band_limit,
-                     collect_band=collect_band, incumbent_actions=greedy, incumbents=seeds,
-                     interlude=(probe, interlude), clock=clock)
+    return local_probe(inst, time_limit), fn
 
 
 LOCAL_BESIDE_AFTER_S = 0.25  # the local search beside the branch and bound starts after this
 LOCAL_BESIDE_STAGNATION = 4  # it stops after this many times the interlude's rounds without gain
 
 
-def _solve_beside(inst: Instance, bnb: BranchAndBound, greedy, seeds, time_limit, criterion,
-                  callbacks, collect_band, clock) -> SolveResult:
-    """The branch and bound, with the local search in a forked process beside
-    it (``local.Helper``, the seed the interlude's would have) from
-    ``LOCAL_BESIDE_AFTER_S`` (most instances of up to a dozen goals are
-    proven before) until the branch and bound ends, what is left of the
-    time limit, or ``LOCAL_BESIDE_STAGNATION`` times the interlude's rounds
-    without gain: every plan the local search improves to is offered to the
-    branch and bound as an incumbent (and so reported) at its next look at
-    its stopping criteria, and what it sent until it was stopped at the
-    end.  Unlike the interlude, the branch and bound never waits, and the
-    local search may run longer (its stagnation is what frees the second
-    core: on a shared host two busy processes slow each other).  Where no
-    process can be had, the branch and bound goes on alone."""
-    from .local import Helper, LocalSearch
+class _Beside:
+    """The local search in a forked process beside the branch and bound
+    (``local.Helper``, the seed the interlude's would have), its ``beside``:
+    started at the first call from ``LOCAL_BESIDE_AFTER_S`` on (most
+    instances of up to a dozen goals are proven before), it runs until the
+    branch and bound ends, what is left of the time limit, or
+    ``LOCAL_BESIDE_STAGNATION`` times the interlude's rounds without gain.
+    Each call returns the plans it improved to since the last, which the
+    branch and bound offers as incumbents (and so reports); the last call
+    stops it and returns what it sent until then.  Unlike the interlude,
+    the branch and bound never waits, and the local search may run longer
+    (its stagnation is what frees the second core: on a shared host two
+    busy processes slow each other).  Where no process can be had, the
+    branch and bound goes on alone."""
 
-    div = inst.scenario.diversity
-    cb = _Once(callbacks) if callbacks is not None else None
-    side: list = [None, False]  # the helper, and whether starting one failed
+    def __init__(self, inst: Instance, greedy, time_limit: Optional[float], clock: Clock):
+        from . import local  # (imported when used, as the interlude does)
 
-    def beside(elapsed: float, last: bool) -> list:
-        h = side[0]
+        self.local = local
+        self.inst, self.greedy, self.time_limit, self.clock = inst, greedy, time_limit, clock
+        self.helper = None
+        self.failed = False  # no process could be had
+
+    def __call__(self, elapsed: float, last: bool) -> list:
+        h = self.helper
         if last:
-            side[0] = None
+            self.helper = None
             return [] if h is None else [actions for _, actions in h.close()]
         if h is None:
-            if side[1] or elapsed < LOCAL_BESIDE_AFTER_S:
+            if self.failed or elapsed < LOCAL_BESIDE_AFTER_S:
                 return []
-            left = None if time_limit is None else time_limit - clock.elapsed()
+            left = None if self.time_limit is None else self.time_limit - self.clock.elapsed()
             if left is not None and left <= 0:
                 return []
             try:
-                h = side[0] = Helper(inst, [greedy], seed=LocalSearch.default_seed(inst),
-                                     time_limit=left,
-                                     stagnation=LOCAL_BESIDE_STAGNATION * local_stagnation(inst))
+                h = self.helper = self.local.Helper(
+                    self.inst, [self.greedy], seed=self.local.LocalSearch.default_seed(self.inst),
+                    time_limit=left, stagnation=LOCAL_BESIDE_STAGNATION * local_stagnation(self.inst))
             except OSError:  # no process to be had (a limit on processes): the B&B alone
-                side[1] = True
+                self.failed = True
                 return []
         return [actions for _, actions in h.poll()]
 
-    try:
-        return bnb.solve(stop=criterion, callbacks=cb, band=div.band, band_limit=div.band_limit,
-                         collect_band=collect_band, incumbent_actions=greedy, incumbents=seeds,
-                         beside=beside, clock=clock)
-    finally:
-        if side[0] is not None:
-            side[0].close()
+    def close(self) -> None:
+        """End it if the last call did not (the caller's, e.g. on an exception)."""
+        h, self.helper = self.helper, None
+        if h is not None:
+            h.close()
 
 
 def _run_local_search(inst: Instance, greedy, time_limit, stop, callbacks: Optional[Callbacks],
