@@ -3,6 +3,8 @@ determinism, cancellation, and the exact optimum of solve() with it."""
 
 from __future__ import annotations
 
+import time
+
 import numpy as np
 import pytest
 
@@ -675,7 +677,7 @@ def test_solve_runs_a_helper_from_16_goals_on_two_cores_and_keeps_its_plans(monk
     class Recorded(local.Helper):
         def __init__(self, *a, **kw):
             super().__init__(*a, **kw)
-            made.append((self, kw["seed"], kw["time_limit"]))
+            made.append((self, kw["seed"], kw["time_limit"], time.monotonic()))
 
     monkeypatch.setattr(local, "Helper", Recorded)
     monkeypatch.setattr(search, "LOCAL_BIG_PROBE_S", 1e-6)  # the interlude comes
@@ -689,7 +691,7 @@ def test_solve_runs_a_helper_from_16_goals_on_two_cores_and_keeps_its_plans(monk
     if (workers if workers is not None else cpus) == 1:
         assert not made
         return
-    (h, seed, budget), = made
+    (h, seed, budget, _), = made
     assert seed == LocalSearch(inst).seed + 1 and budget == pytest.approx(2.0)
     assert h._proc.exitcode is not None, "closed and reaped"
     assert h.best is not None, "nothing came back from it in 2 s"
@@ -707,14 +709,19 @@ def test_solve_runs_a_helper_from_16_goals_on_two_cores_and_keeps_its_plans(monk
     monkeypatch.setattr(local.LocalSearch, "run",
                         lambda self, *a, **kw: runs.append(1) or run(self, *a, **kw))
     small = Instance.build(random_scenario(15, 2, samples=150, window_minutes=(10.0, 25.0)))
+    started = time.monotonic()
     r = solve(small, time_limit=2.0, workers=workers)
     if (workers if workers is not None else cpus) == 1:
         assert runs and not made
         return
     assert not runs
-    (h, seed, budget), = made
+    (h, seed, budget, made_at), = made
     assert seed == LocalSearch(small).seed
-    assert 2.0 - search.LOCAL_BESIDE_AFTER_S - 0.5 < budget <= 2.0 - search.LOCAL_BESIDE_AFTER_S
+    # made at the branch and bound's first look after the delay (when that
+    # comes depends on the machine), with the time left then: no less than
+    # what was left once it was made
+    assert made_at - started >= search.LOCAL_BESIDE_AFTER_S
+    assert 2.0 - (made_at - started) <= budget <= 2.0 - search.LOCAL_BESIDE_AFTER_S
     assert h._proc.exitcode is not None, "closed and reaped"
     assert h.best is not None, "nothing came back from it"
     assert r.best.cost <= h.best[0] + 1e-9 * h.best[0]
