@@ -20,6 +20,7 @@ error page.
 
 from __future__ import annotations
 
+import logging
 import secrets
 from pathlib import Path
 from typing import Annotated, Any, Callable, Mapping, Optional
@@ -36,6 +37,8 @@ from planner.refine import fmt_mmss
 from .auth.service import Principal
 from .deps import ADMIN, OPERATE, READ, SessionDep, cookie_principal
 from .errors import AppError, Forbidden
+
+log = logging.getLogger("fetchwise.app")
 
 HERE = Path(__file__).resolve().parent
 TEMPLATES_DIR = HERE / "templates"
@@ -223,12 +226,33 @@ def redirect(url: str) -> RedirectResponse:
     return RedirectResponse(url, status_code=303)
 
 
+def _signed_in(request: Request) -> Optional[Principal]:
+    """The signed-in person of an error no page's dependency saw (a path
+    that is no page, a method a page does not take), so that the error page
+    shows their navigation and not "Sign in"; None for a stranger (no
+    database round trip) or when the lookup itself fails (the error page is
+    still shown, without navigation)."""
+    if "session" not in request.scope or not isinstance(request.session.get("user_id"), int):
+        return None
+    try:
+        db = request.app.state.sessionmaker()
+        try:
+            return cookie_principal(request, db)
+        finally:
+            db.close()
+    except Exception:
+        log.warning("the error page could not look up who is signed in", exc_info=True)
+        return None
+
+
 def error_page(request: Request, exc: AppError) -> Response:
     """The HTML answer to an error outside /api (errors.install_handlers)."""
     if isinstance(exc, LoginRequired):
         target = request.url.path + (f"?{request.url.query}" if request.url.query else "")
         return RedirectResponse(f"/login?next={quote(target, safe='')}", status_code=303)
     principal = getattr(request.state, "principal", None)
+    if principal is None and exc.status != 503:
+        principal = _signed_in(request)
     return render(request, "error.html", {"status": exc.status, "title": exc.title,
                                           "detail": exc.detail, "errors": exc.errors},
                   status_code=exc.status, principal=principal,
