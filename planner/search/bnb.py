@@ -56,6 +56,7 @@ FULL_TABLE_BYTES = 256 * 2**20  # at most this much for the full-load rows (see 
 FULL_EPS = 1e-7  # s: the full-load rows are widened by this (never tighter than exact)
 STOP_EPS = 1e-6  # s: a stop on a chain of legs counts this much less than a pick or a place
 SH_CACHE = 200_000  # states whose shares are kept (at most about 90 MiB at 8 locations)
+LEG_SUMS_BYTES = 64 * 2**20  # legs with an action's time added that LegSums keeps, per kind
 COMPACT_FROM = 256 * 2**20  # beyond this many bytes of times, open nodes keep float32 copies
 _min, _max = np.minimum.reduce, np.maximum.reduce
 _F32_UP = np.float32(np.inf)
@@ -173,6 +174,46 @@ def leg_bounds(inst: Instance, stops: bool = True) -> np.ndarray:
     return L
 
 
+class LegSums:
+    """A move and the action after it in one addition: ``T[a, b] + pick_s``
+    and ``T[a, b] + place_s`` in every sample.  Section 4's rules then run as
+    pick ``t = max(t + (T[a, b] + pick_s), available_at + pick_s)`` and place
+    ``t = max(t + (T[a, b] + place_s), t_min)``, which equal ``max(t + T,
+    available_at) + pick_s`` and ``max(t + T + place_s, t_min)`` up to
+    rounding (max commutes with adding a constant), with one array
+    operation fewer per action.  The branch and bound and the local search
+    both use this order, so that their times, successes and costs are the
+    same to the last bit (``planner.plan.simulate`` keeps the rules' own
+    order, as section 4 states them: it agrees to rounding).  A pair's sum is kept once made, up
+    to LEG_SUMS_BYTES of them per kind (then made at each use: the same
+    values); a wait for an item available no later than the start is no
+    operation (every time is at least the start's, and rounding is
+    monotone), so callers may skip it."""
+
+    def __init__(self, inst: Instance):
+        self.T = inst.world.T
+        self.pick_s, self.place_s = inst.pick_s, inst.place_s
+        self.picks: dict[tuple[int, int], np.ndarray] = {}
+        self.places: dict[tuple[int, int], np.ndarray] = {}
+        self.room = LEG_SUMS_BYTES // (8 * max(1, inst.n_samples))  # pairs kept per kind
+
+    def pick(self, a: int, b: int) -> np.ndarray:
+        x = self.picks.get((a, b))
+        if x is None:
+            x = self.T[a, b] + self.pick_s
+            if len(self.picks) < self.room:
+                self.picks[(a, b)] = x
+        return x
+
+    def place(self, a: int, b: int) -> np.ndarray:
+        x = self.places.get((a, b))
+        if x is None:
+            x = self.T[a, b] + self.place_s
+            if len(self.places) < self.room:
+                self.places[(a, b)] = x
+        return x
+
+
 def success_limits(inst: Instance, L: Optional[np.ndarray] = None) -> np.ndarray:
     """Q[c, row, s]: the latest time in sample s at which a robot standing
     at location c can still deliver a goal in time, along the fastest chain
@@ -229,6 +270,9 @@ class BranchAndBound:
         self.place_lb_open = np.minimum(dist[il, de], splace).tolist()  # [g]
         self.skipc = inst.skip_cost.tolist()
         self.avail_wait = (inst.avail > inst.start_time).tolist()
+        self.avail_ps = (inst.avail + inst.pick_s).tolist()  # a waited-for item's pick ends then
+        self.legs = LegSums(inst)
+        self.leg_picks, self.leg_places = self.legs.picks, self.legs.places
         self.rw = inst.robot_weight.tolist()
         self.ms = (inst.min_success - EPS).tolist()
         self.must = inst.must_attempt.tolist()
@@ -993,17 +1037,19 @@ class BranchAndBound:
         """The state after one more action (section 4's execution rules), or
         None when it places a goal below its minimum success."""
         inst = self.inst
+        # a move and its action in one addition (LegSums, the local
+        # search's order of operations too)
         if kind == 0:
-            i = int(inst.item_loc[g])
-            tn = t + self.T[loc, i]  # in place below: the same arithmetic, fewer arrays
+            i = self.item_at[g]
+            x = self.leg_picks.get((loc, i))
+            tn = t + (x if x is not None else self.legs.pick(loc, i))
             if self.avail_wait[g]:  # else no operation: every time is at least the start's
-                np.maximum(tn, inst.avail[g], out=tn)
-            tn += inst.pick_s
+                np.maximum(tn, self.avail_ps[g], out=tn)
             return (i, picked | (1 << g), placed, load + 1, tn,
                     acc + self.rw[g] * self.dist[loc, i], (0, g), order)
-        d = int(inst.dest[g])
-        tn = t + self.T[loc, d]
-        tn += inst.place_s
+        d = self.dest_at[g]
+        x = self.leg_places.get((loc, d))
+        tn = t + (x if x is not None else self.legs.place(loc, d))
         np.maximum(tn, inst.t_min[g], out=tn)
         P = np.count_nonzero(tn <= inst.t_max[g]) / self.N
         if P < self.ms[g]:

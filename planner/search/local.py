@@ -56,7 +56,7 @@ from typing import Callable, Optional, Sequence
 import numpy as np
 
 from ..plan import EPS, Instance
-from .bnb import success_limits
+from .bnb import LegSums, success_limits
 from .stop import Clock, Progress, StoppingCriterion
 
 _maximum = np.maximum
@@ -130,12 +130,14 @@ class LocalSearch:
         # minimum success (a P below ms fails: count < ms * N)
         self.Q_open = success_limits(inst)[:, G:] + LIMIT_SLACK
         self.need = [int(np.ceil(m * self.N - 1e-9)) if m > 0 else 0 for m in self.ms]
-        # for _steps: the leg times between the instance's locations as one
-        # array each (no 3-D indexing per action), and per goal what its
-        # pick and its place need
-        locs = sorted({inst.start, *self.il, *self.de})
-        self._legs = {a: {b: self.T[a, b] for b in locs} for a in locs}
-        self._pick = [(self.il[g], self.avail_wait[g], self.avail[g]) for g in range(G)]
+        # for _steps: each leg with its action's time added, as one array
+        # per pair (planner.plan.LegSums: the branch and bound's and
+        # simulate's order of operations), and per goal what its pick (a
+        # waited-for item's pick ends at its time plus pick_s) and its place
+        # need
+        self._legs = LegSums(inst)
+        self._pick = [(self.il[g], self.avail_wait[g], float(inst.avail[g] + inst.pick_s))
+                      for g in range(G)]
         self._place = [(self.de[g], self.tmin[g], self.tmax[g], self.ms[g], self.skipc[g])
                        for g in range(G)]
 
@@ -192,23 +194,24 @@ class LocalSearch:
         acc); t None (and the end) where a placed goal misses its minimum
         success.  The branch and bound's _step, operation for operation
         (one new array, the rest in place; a wait for an item available no
-        later than the start is no operation, and skipped), on one leg
-        array per pair of the instance's locations and each goal's numbers
-        as Python values."""
-        legs, pick, place, ps, pl, N = self._legs, self._pick, self._place, self.ps, self.pl, self.N
+        later than the start is no operation, and skipped), on one array per
+        pair of locations, the leg with its action's time added (LegSums),
+        and each goal's numbers as Python values."""
+        pick, place, N = self._pick, self._place, self.N
+        picks, places, legs = self._legs.picks, self._legs.places, self._legs
         rw, dl = self.rw, self.dl
         for kind, g in actions:
             if kind == 0:
                 loc2, wait, av = pick[g]
-                t = t + legs[loc][loc2]
+                x = picks.get((loc, loc2))
+                t = t + (x if x is not None else legs.pick(loc, loc2))
                 if wait:
                     _maximum(t, av, out=t)
-                t += ps
                 acc = acc + rw[g] * dl[loc][loc2]
             else:
                 loc2, lo, hi, ms, sc = place[g]
-                t = t + legs[loc][loc2]
-                t += pl
+                x = places.get((loc, loc2))
+                t = t + (x if x is not None else legs.place(loc, loc2))
                 _maximum(t, lo, out=t)
                 P = _count_nonzero(t <= hi) / N
                 if P < ms:

@@ -18,7 +18,13 @@ from planner.search.stop import MaxNodes
 
 # (family, goals, seed, N, node limit, nodes, dominated, pruned, status, cost,
 #  lower bound, plan): BranchAndBound(inst).solve(incumbent_actions=greedy)
-# at commit 0efdbf4, before this change (float64 times in every node)
+# at commit 0efdbf4, before this change (float64 times in every node);
+# recorded again when a move and its action became one addition (LegSums:
+# the same times to rounding, so ties of bounds and dominance fall
+# otherwise): the same optima, plans and costs on every row proven, other
+# counts on random-8-1, wide-8-0 and random-10-2, and another incumbent at
+# wide-10-1's node limit; the three layouts agreed with each other before
+# the values were written here
 RECORDED = [
     ('case-loose', None, 0, 200, None, 410, 82, 715, 'optimal', 465.3476831437798, 465.3476831437798,
      'pi:g3,pi:g2,pl:g2,pl:g3,pi:g4,pi:g5,pl:g4,pl:g5,pi:g6,pl:g6'),
@@ -26,14 +32,14 @@ RECORDED = [
      'pi:g3,pi:g2,pl:g2,pl:g3,pi:g4,pi:g5,pl:g4,pl:g5,pi:g6,pl:g6'),
     ('random', 8, 0, 200, None, 202, 86, 414, 'optimal', 496.16756826189703, 496.16756826189703,
      'pi:g4,pi:g8,pl:g4,pi:g5,pl:g8,pl:g5,pi:g6,pl:g6,pi:g7,pi:g2,pl:g2,pl:g7'),
-    ('random', 8, 1, 200, None, 302, 74, 681, 'optimal', 327.7689103967956, 327.7689103967956,
+    ('random', 8, 1, 200, None, 302, 75, 680, 'optimal', 327.7689103967956, 327.7689103967956,
      'pi:g4,pi:g8,pl:g8,pi:g7,pl:g7,pi:g3,pl:g4,pl:g3,pi:g1,pi:g6,pl:g6,pl:g1'),
-    ('wide', 8, 0, 200, None, 12540, 5644, 22489, 'optimal', 213.18124086713192, 213.18124086713192,
+    ('wide', 8, 0, 200, None, 12382, 5209, 22622, 'optimal', 213.18124086713192, 213.18124086713192,
      'pi:g4,pi:g8,pl:g4,pi:g5,pl:g5,pi:g7,pl:g8,pl:g7,pi:g3,pl:g3,pi:g6,pi:g2,pl:g6,pl:g2'),
-    ('random', 10, 2, 300, 4000, 860, 189, 2250, 'optimal', 1509.1082604829626, 1509.1082604829626,
+    ('random', 10, 2, 300, 4000, 833, 146, 2212, 'optimal', 1509.1082604829626, 1509.1082604829626,
      'pi:g1,pi:g5,pl:g1,pi:g9,pl:g5,pl:g9,pi:g10,pi:g4,pl:g10,pl:g4,pi:g6,pi:g8,pl:g6,pl:g8'),
-    ('wide', 10, 1, 300, 4000, 4000, 2343, 4909, 'feasible', 172.39683832019497, 74.91952522340902,
-     'pi:g8,pi:g10,pl:g10,pi:g7,pl:g7,pl:g8,pi:g2,pl:g2,pi:g4,pi:g5,pl:g4,pl:g5,pi:g6,pl:g6,pi:g3,pi:g1,pl:g3,pl:g1,pi:g9,pl:g9'),
+    ('wide', 10, 1, 300, 4000, 4000, 2144, 5959, 'feasible', 210.95158384865854, 76.09796679068484,
+     'pi:g10,pi:g4,pl:g10,pi:g7,pl:g7,pi:g8,pl:g4,pl:g8,pi:g2,pi:g5,pl:g5,pi:g6,pl:g2,pl:g6,pi:g3,pi:g1,pl:g3,pl:g1,pi:g9,pl:g9'),
 ]
 
 
@@ -182,3 +188,31 @@ def test_the_service_setting_reaches_the_review(tmp_path, monkeypatch):
     rv = review(_instance("wide", 8, 0, 200), workers=1, max_open_bytes=1,
                 with_sensitivity=False, with_skipped=False)
     assert rv.result.stopped_by == "memory"
+
+
+def test_leg_sums_beyond_their_room_are_the_same_values(monkeypatch):
+    # a move and its action in one addition (LegSums): past LEG_SUMS_BYTES
+    # the sums are made at each use instead of kept, with the same values,
+    # so the search and the local search decide exactly the same
+    import planner.search.bnb as bnb_module
+    from planner.search.bnb import LegSums
+    from planner.search.local import LocalSearch
+
+    inst = _instance("wide", 8, 0, 200)
+    kept = LegSums(inst)
+    a, b = int(inst.start), int(inst.item_loc[0])
+    assert np.array_equal(kept.pick(a, b), inst.world.T[a, b] + inst.pick_s)
+    assert np.array_equal(kept.place(a, b), inst.world.T[a, b] + inst.place_s)
+    assert (a, b) in kept.picks and (a, b) in kept.places
+
+    def run():
+        r = BranchAndBound(inst).solve(incumbent_actions=greedy_plan(inst))
+        ls = LocalSearch(inst, seed=3).run([greedy_plan(inst)], max_rounds=5)
+        return r.nodes, r.dominated, r.pruned, r.best.cost, ls.evaluations, ls.cost, ls.actions
+
+    with_room = run()
+    monkeypatch.setattr(bnb_module, "LEG_SUMS_BYTES", 0)
+    none_kept = LegSums(inst)
+    none_kept.pick(a, b)
+    assert not none_kept.picks and not none_kept.places
+    assert run() == with_room
