@@ -229,11 +229,10 @@ def redirect(url: str) -> RedirectResponse:
 def _signed_in(request: Request) -> Optional[Principal]:
     """The signed-in person of an error no page's dependency saw (a path
     that is no page, a method a page does not take), so that the error page
-    shows their navigation and not "Sign in"; None for a stranger (no
-    database round trip) or when the lookup itself fails (the error page is
-    still shown, without navigation)."""
-    if "session" not in request.scope or not isinstance(request.session.get("user_id"), int):
-        return None
+    shows their navigation and not "Sign in"; None for a stranger (the
+    cookie lookup of every page, which asks the database only for a user id
+    in the cookie) or when the lookup itself fails (the error page is still
+    shown, without navigation)."""
     try:
         db = request.app.state.sessionmaker()
         try:

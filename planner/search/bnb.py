@@ -184,11 +184,12 @@ class LegSums:
     operation fewer per action.  The branch and bound and the local search
     both use this order, so that their times, successes and costs are the
     same to the last bit (``planner.plan.simulate`` keeps the rules' own
-    order, as section 4 states them: it agrees to rounding).  A pair's sum is kept once made, up
-    to LEG_SUMS_BYTES of them per kind (then made at each use: the same
-    values); a wait for an item available no later than the start is no
-    operation (every time is at least the start's, and rounding is
-    monotone), so callers may skip it."""
+    order, as section 4 states them: it agrees to rounding).  A pair's sum
+    is kept once made (``picks``, ``places``: callers on a hot path look
+    there first), up to LEG_SUMS_BYTES of them per kind, then made at each
+    use: the same values.  A wait for an item available no later than the
+    start is no operation (every time is at least the start's, and rounding
+    is monotone), so callers may skip it."""
 
     def __init__(self, inst: Instance):
         self.T = inst.world.T
@@ -198,19 +199,17 @@ class LegSums:
         self.room = LEG_SUMS_BYTES // (8 * max(1, inst.n_samples))  # pairs kept per kind
 
     def pick(self, a: int, b: int) -> np.ndarray:
-        x = self.picks.get((a, b))
-        if x is None:
-            x = self.T[a, b] + self.pick_s
-            if len(self.picks) < self.room:
-                self.picks[(a, b)] = x
-        return x
+        return self._sum(self.picks, a, b, self.pick_s)
 
     def place(self, a: int, b: int) -> np.ndarray:
-        x = self.places.get((a, b))
+        return self._sum(self.places, a, b, self.place_s)
+
+    def _sum(self, kept: dict, a: int, b: int, action_s: float) -> np.ndarray:
+        x = kept.get((a, b))
         if x is None:
-            x = self.T[a, b] + self.place_s
-            if len(self.places) < self.room:
-                self.places[(a, b)] = x
+            x = self.T[a, b] + action_s
+            if len(kept) < self.room:
+                kept[(a, b)] = x
         return x
 
 
@@ -243,7 +242,6 @@ class BranchAndBound:
         self.G = G
         self.N = inst.n_samples
         w = inst.world
-        self.T = w.T
         dist = w.dist
         il, de = inst.item_loc, inst.dest
         # stops False: the fastest chains of legs without the stops' times

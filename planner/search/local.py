@@ -95,7 +95,6 @@ class LocalSearch:
         self.inst = inst
         G = inst.n_goals
         self.G, self.N = G, inst.n_samples
-        self.T = inst.world.T
         self.dist = inst.world.dist
         self.il = [int(x) for x in inst.item_loc]
         self.de = [int(x) for x in inst.dest]
@@ -105,7 +104,6 @@ class LocalSearch:
         self.dl = self.dist.tolist()
         self.tmin = inst.t_min.tolist()
         self.tmax = inst.t_max.tolist()
-        self.ps, self.pl = inst.pick_s, inst.place_s
         self.skipc = inst.skip_cost.tolist()
         self.rw = inst.robot_weight.tolist()
         self.ms = (inst.min_success - EPS).tolist()
@@ -131,10 +129,9 @@ class LocalSearch:
         self.Q_open = success_limits(inst)[:, G:] + LIMIT_SLACK
         self.need = [int(np.ceil(m * self.N - 1e-9)) if m > 0 else 0 for m in self.ms]
         # for _steps: each leg with its action's time added, as one array
-        # per pair (planner.plan.LegSums: the branch and bound's and
-        # simulate's order of operations), and per goal what its pick (a
-        # waited-for item's pick ends at its time plus pick_s) and its place
-        # need
+        # per pair (LegSums: the branch and bound's order of operations),
+        # and per goal what its pick (a waited-for item's pick ends at its
+        # time plus pick_s) and its place need
         self._legs = LegSums(inst)
         self._pick = [(self.il[g], self.avail_wait[g], float(inst.avail[g] + inst.pick_s))
                       for g in range(G)]
