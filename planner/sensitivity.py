@@ -119,10 +119,12 @@ def _variant(inst: Instance, task: tuple) -> Instance:
 def _run(task: tuple, inst: Instance, time_limit: Optional[float] = None,
          stop: Optional[StoppingCriterion] = None,
          callbacks: Optional[Callbacks] = None) -> SolveResult:
-    """The re-solve of one task, seeded with its known plans."""
+    """The re-solve of one task, seeded with its known plans (no local
+    search and no partner: the re-solves share the cores among themselves)."""
     seeds = task[3] if len(task) > 3 else ()
     return solve(_variant(inst, task), time_limit=time_limit, stop=stop, callbacks=callbacks,
-                 explain=task[0] == "require", incumbents=seeds, local_search=False)
+                 explain=task[0] == "require", incumbents=seeds, local_search=False,
+                 partner=False)
 
 
 def _run_batch(args: tuple) -> dict[int, SolveResult]:

@@ -123,7 +123,7 @@ def solve(problem: Instance | Scenario, *, time_limit: Optional[float] = None,
           explain: bool = True, incumbents: Sequence[Sequence[Action]] = (),
           local_search: Optional[bool] = None,
           max_open_bytes: int = MAX_OPEN_BYTES,
-          workers: Optional[int] = None) -> SolveResult:
+          workers: Optional[int] = None, partner: Optional[bool] = None) -> SolveResult:
     """The exact optimum of the sampled problem (or the best plan found when a
     limit stops the search, with its proven lower bound and gap).
 
@@ -155,7 +155,13 @@ def solve(problem: Instance | Scenario, *, time_limit: Optional[float] = None,
     ``LOCAL_BESIDE_AFTER_S`` until the branch and bound ends (or it
     stagnates), and its plans are offered and reported as they come; from
     ``LOCAL_BIG_GOALS`` goals a second local search (the next seed) runs
-    beside the interlude's."""
+    beside the interlude's.
+
+    ``partner`` (None or True: with two or more workers; False: never): the branch
+    and bound forks a partner that searches every other open node by bound
+    (``partner.Partner``, ``BranchAndBound.solve``'s split) once the second
+    core is free: from ``SPLIT_AFTER_S`` on, once the local search beside
+    it is over, or after the interlude.  Never with a ``node_limit``."""
     inst = problem if isinstance(problem, Instance) else Instance.build(problem)
     clock = Clock()
     crit = [c for c in (stop,
@@ -170,22 +176,30 @@ def solve(problem: Instance | Scenario, *, time_limit: Optional[float] = None,
     greedy = greedy_plan(inst)
     if local_search is None:
         local_search = inst.n_goals >= LOCAL_MIN_GOALS
-    cb, interlude, beside = callbacks, None, None
-    if local_search:
+    cb, interlude, beside, split = callbacks, None, None, None
+    second = False  # a second core to run a local search or the partner on
+    if local_search or partner is not False:
         cores = workers if workers is not None else usable_cpus()
         # (a daemonic process, e.g. a pool's worker, may have no children)
         second = cores >= 2 and not multiprocessing.current_process().daemon
+    if local_search:
         if second and inst.n_goals < LOCAL_BIG_GOALS:
             beside = _Beside(inst, greedy, time_limit, clock)
+            split = beside.split
         else:
             # the local search reports its plans itself, and they come back
             # from the branch and bound when offered: reported once
             cb = _Once(callbacks) if callbacks is not None else None
             interlude = _interlude(inst, greedy, time_limit, stop, cb, clock, second)
+    if partner is False:
+        split = None
+    elif second and split is None:
+        split = _split_after
     try:
         result = bnb.solve(stop=criterion, callbacks=cb, band=div.band, band_limit=div.band_limit,
                            collect_band=collect_band, incumbent_actions=greedy,
-                           incumbents=seeds, interlude=interlude, beside=beside, clock=clock)
+                           incumbents=seeds, interlude=interlude, beside=beside, split=split,
+                           clock=clock)
     finally:
         if beside is not None:
             beside.close()
@@ -265,6 +279,13 @@ def _interlude(inst: Instance, greedy, time_limit, stop, cb, clock, helper: bool
 
 LOCAL_BESIDE_AFTER_S = 0.25  # the local search beside the branch and bound starts after this
 LOCAL_BESIDE_STAGNATION = 4  # it stops after this many times the interlude's rounds without gain
+SPLIT_AFTER_S = 0.5  # the branch and bound forks its partner (see bnb.solve's split) from this
+
+
+def _split_after(elapsed: float) -> Optional[list]:
+    """Without a local search beside it (none, or the interlude's, which
+    is over when this is asked): the partner from ``SPLIT_AFTER_S`` on."""
+    return [] if elapsed >= SPLIT_AFTER_S else None
 
 
 class _Beside:
@@ -309,6 +330,24 @@ class _Beside:
                 self.failed = True
                 return []
         return [actions for _, actions in h.poll()]
+
+    def split(self, elapsed: float) -> Optional[list]:
+        """The branch and bound's ``split``: the second core is its
+        partner's from ``SPLIT_AFTER_S`` on, once the local search is over
+        (it stagnated, or could not start).  Ended earlier, the local
+        search loses plans it would have found (bench/search.py, ended
+        after 1 s without gain: wide-12-0 within 1 % of its optimum at
+        7.2 s against 2.9 s), and the proofs gain little, as two busy
+        processes slow each other on this host."""
+        if elapsed < SPLIT_AFTER_S:
+            return None
+        h = self.helper
+        if h is None:
+            return [] if self.failed or elapsed >= LOCAL_BESIDE_AFTER_S else None
+        if not h.done:
+            return None
+        self.helper = None
+        return [actions for _, actions in h.close()]
 
     def close(self) -> None:
         """End it if the last call did not (the caller's, e.g. on an exception)."""

@@ -24,6 +24,7 @@ Exactness-preserving pruning:
 from __future__ import annotations
 
 import heapq
+import os
 from dataclasses import dataclass
 from typing import Callable, Optional, Sequence
 
@@ -31,6 +32,7 @@ import numpy as np
 
 from ..plan import EPS, Evaluation, Instance, evaluate
 from . import dpbound
+from .partner import STATUS_EVERY_S, Partner
 from .stop import (
     AnyOf,
     Callbacks,
@@ -46,6 +48,8 @@ from .stop import (
 REPORT_EVERY_S = 0.25  # progress reports: at least twice a second
 STOP_EVERY = 16  # expansions between two looks at the stopping criteria
 DIVE_EVERY = 200  # best-first expansions between two dives for incumbents
+POLL_IDLE_S = 0.02  # a parent done with its half waits this long for its partner's word
+PARTNER_MEMORY_SHARE = 0.8  # with a partner each keeps within this share of the limit (both: 2 GiB)
 DOMINANCE_LIST = 24  # entries kept per dominance key (more: no check; still exact)
 MAX_OPEN_BYTES = 5 * 2**28  # nodes' sample times: shed open nodes beyond this (1.25 GiB)
 SHED_TO = 0.6  # shedding at the memory limit goes down to this share of it
@@ -504,6 +508,7 @@ class BranchAndBound:
               incumbents: Sequence[Sequence[tuple[int, int]]] = (),
               interlude: Optional[tuple[float, Callable[[Progress], Sequence]]] = None,
               beside: Optional[Callable[[float, bool], Sequence]] = None,
+              split: Optional[Callable[[float], Optional[Sequence]]] = None,
               clock: Optional[Clock] = None) -> SolveResult:
         """Best first from the root; ``incumbent_actions`` and ``incumbents``
         are plans (coded actions) offered before the first expansion, e.g. a
@@ -517,7 +522,13 @@ class BranchAndBound:
         ``beside(elapsed, False)`` is called every STOP_EVERY expansions and
         ``beside(elapsed, True)`` once at the end (it is to stop then), and
         every plan it returns (those found since the last call) is offered
-        as an incumbent.  ``clock``: the caller's,
+        as an incumbent.  ``split``: asked ``split(elapsed)`` every
+        STOP_EVERY expansions once no interlude is pending; when it returns
+        plans (offered first) instead of None, the search forks a partner
+        (``partner.Partner``) that takes every other open node by bound, and
+        the two search their halves at once, sharing their incumbents; the
+        answer, counts and bounds are those of both (never with a node
+        limit, which is exact only in one process).  ``clock``: the caller's,
         so that times and time limits count from its start (default: a new one)."""
         inst = self.inst
         clock = clock or Clock()
@@ -559,6 +570,9 @@ class BranchAndBound:
         expanding = np.inf
         finished = False
         self.stats_shed = 0
+        partner = None  # the forked partner (see split), in both processes
+        at_fork = (0, 0, 0, 0)  # (child) nodes, dominated, pruned, shed when it was forked
+        max_open_bytes = self.max_open_bytes
 
         def threshold() -> float:
             if bandrec is not None and np.isfinite(best_cost):
@@ -567,12 +581,16 @@ class BranchAndBound:
 
         def progress() -> Progress:
             nonlocal lb_seen  # expanding, finished: read only
+            theirs = partner is not None and not partner.child
             if open_heap or not finished:
                 # the least bound of what is open (the node being expanded is
-                # off the heap; before the root is pushed, the root's bound)
+                # off the heap; before the root is pushed, the root's bound;
+                # with a partner, what it has open too)
                 lb = open_heap[0][0] if open_heap else (
-                    np.inf if root_bound is None else root_bound)
+                    np.inf if root_bound is None or partner is not None else root_bound)
                 lb = min(lb, shed_lb, expanding)
+                if theirs:
+                    lb = min(lb, partner.lower_bound)
             else:
                 lb = min(best_cost, shed_lb)  # the search is over
             # any bound proven so far holds: the reported one never goes down
@@ -581,10 +599,12 @@ class BranchAndBound:
             # the optimum is proven and the search goes on only for the band
             band_phase = bandrec is not None and open_heap and np.isfinite(best_cost) \
                 and lb >= best_cost - 1e-9 * max(1.0, abs(best_cost))
-            return Progress(nodes=nodes, elapsed_s=clock.elapsed(),
+            return Progress(nodes=nodes + (partner.nodes if theirs else 0),
+                            elapsed_s=clock.elapsed(),
                             incumbent=None if not np.isfinite(best_cost) else float(best_cost),
                             lower_bound=float(lb if np.isfinite(lb) else (root_bound or 0.0)),
-                            open_nodes=len(open_heap), phase="band" if band_phase else "search")
+                            open_nodes=len(open_heap) + (partner.open_nodes if theirs else 0),
+                            phase="band" if band_phase else "search")
 
         def offer(node: _Node) -> None:
             nonlocal best_cost, best_node, first_inc_s
@@ -598,6 +618,9 @@ class BranchAndBound:
                 best_node = node
                 if first_inc_s is None:
                     first_inc_s = clock.elapsed()
+                if partner is not None:  # the other half prunes with it
+                    partner.send(("inc", float(c)) if not partner.child
+                                 else ("inc", float(c), node.actions()))
                 cb.on_incumbent(float(c), progress())
 
         def dominated(node: _Node) -> bool:
@@ -736,7 +759,7 @@ class BranchAndBound:
             open nodes' ancestors (more nodes, and longer replays from the
             root: never a wrong answer); then halve the open nodes again."""
             nonlocal open_heap
-            target = SHED_TO * self.max_open_bytes
+            target = SHED_TO * max_open_bytes
             live = [e for e in open_heap if not (e[3].dead or e[3].expanded)]
             live.sort(key=lambda e: (e[0], -e[1], e[2]))
 
@@ -852,93 +875,199 @@ class BranchAndBound:
         # every node), and exactly at a node limit
         node_cap = _node_cap(stop)
         next_check = 0
-        while open_heap or diving is not None:
-            el = clock.elapsed()
-            if dp_pending and nodes >= dp_at:
-                dp_pending = False
-                dp_idle = self._build_dp(root_bound, picked0, best_cost)
-                if self.dp is not None:
-                    dp_from = counter + 1
-            if dp_idle is not None and best_cost <= dp_idle[1]:
-                # the incumbent came down to where the table pays: kept from here
-                self.dp, dp_idle = dp_idle[0], None
-                self.stats_dp["used"] = True
-                self.stats_dp["used_from_nodes"] = nodes
-                dp_from = counter + 1
-            if interlude is not None and el >= interlude[0] and nodes >= next_check:
-                fn, interlude = interlude[1], None
-                for seed in fn(progress()):
-                    self._seed(seed, offer)
-                el = clock.elapsed()
-            if beside is not None and nodes >= next_check:
-                for seed in beside(el, False):
-                    self._seed(seed, offer)
-                if stop is None:
-                    next_check = nodes + STOP_EVERY
-            if stop is not None and (nodes >= next_check or nodes >= node_cap):
-                next_check = nodes + STOP_EVERY
-                pr = progress()
-                if stop(pr):
-                    cancelled = isinstance(stop, Cancelled) or (
-                        isinstance(stop, AnyOf) and stop.cancelled(pr))
-                    status = Status.CANCELLED if cancelled else None
-                    stopped_by = "cancelled" if cancelled else "limit"
-                    break
-            if held > self.max_open_bytes:
-                shed()
-                if held > self.max_open_bytes:
-                    stopped_by = "memory"
-                    break
-                if not open_heap and diving is None:
-                    break
-            if el - last_report >= REPORT_EVERY_S:
-                last_report = el
-                cb.on_progress(progress())
-            if diving is not None:
-                # a dive: depth first into the child of least bound, so that
-                # complete plans (incumbents) come early on large problems
-                node, diving = diving, None
-                if node.dead or node.expanded or node.bound > threshold():
-                    discard(node)
+        next_talk = 0  # the partner's messages are read every STOP_EVERY expansions
+
+        def talk(el: float, wait: float = 0.0) -> None:
+            """Read the partner's messages: the child's plans are offered
+            here, the parent's costs prune there."""
+            nonlocal best_cost
+            for msg in partner.receive(wait):
+                if msg[0] != "inc":
                     continue
+                if partner.child:
+                    best_cost = min(best_cost, msg[1])
+                else:
+                    self._seed(msg[2], offer)
+            if partner.child and el - partner.last_status >= STATUS_EVERY_S:
+                partner.last_status = el
+                lb = min(open_heap[0][0] if open_heap else np.inf, shed_lb, expanding)
+                partner.send(("status", nodes - at_fork[0], float(lb), len(open_heap)))
+
+        def fork(plans: Sequence) -> bool:
+            """Split the open list with a forked partner (False: no split)."""
+            nonlocal partner, open_heap, diving, cb, stop, beside, at_fork, max_open_bytes
+            for seed in plans:
+                self._seed(seed, offer)
+            live = sorted(e for e in open_heap if not (e[3].dead or e[3].expanded))
+            if len(live) < 2:
+                return False
+            try:
+                partner = Partner.fork()
+            except OSError:  # no process to be had: the search goes on alone
+                return True
+            # each of the two keeps within a share of the memory limit
+            max_open_bytes = int(max_open_bytes * PARTNER_MEMORY_SHARE)
+            diving = None
+            if partner.child:
+                open_heap = live[1::2]
+                cb, stop, beside = Callbacks(), None, None  # the parent's to run
+                at_fork = (nodes, self.stats_dominated, self.stats_pruned, self.stats_shed)
             else:
-                b, _, k, node = heapq.heappop(open_heap)
-                if node.dead or node.expanded:
+                open_heap, partner.theirs = live[0::2], live[1::2]
+                partner.lower_bound = partner.theirs[0][0]
+            heapq.heapify(open_heap)
+            return True
+
+        splitting = split is not None and not np.isfinite(node_cap)
+        try:
+            while open_heap or diving is not None or (
+                    partner is not None and not partner.child and partner.final is None):
+                el = clock.elapsed()
+                idle = not open_heap and diving is None  # (parent) waiting for its partner
+                if partner is not None and (nodes >= next_talk or idle):
+                    next_talk = nodes + STOP_EVERY
+                    talk(el, POLL_IDLE_S if idle else 0.0)
+                    if partner.child and (partner.lost or partner.stop_asked):
+                        stopped_by = "limit"
+                        break
+                    if partner.lost and partner.final is None:
+                        # the child is gone: its half is searched here again
+                        for e in partner.theirs:
+                            if not (e[3].dead or e[3].expanded):
+                                heapq.heappush(open_heap, e)
+                        partner.close(0.0)
+                        partner, splitting = None, False
+                        max_open_bytes = self.max_open_bytes
+                        continue
+                    el = clock.elapsed()
+                if dp_pending and nodes >= dp_at:
+                    dp_pending = False
+                    dp_idle = self._build_dp(root_bound, picked0, best_cost)
+                    if self.dp is not None:
+                        dp_from = counter + 1
+                if dp_idle is not None and best_cost <= dp_idle[1]:
+                    # the incumbent came down to where the table pays: kept from here
+                    self.dp, dp_idle = dp_idle[0], None
+                    self.stats_dp["used"] = True
+                    self.stats_dp["used_from_nodes"] = nodes
+                    dp_from = counter + 1
+                if interlude is not None and el >= interlude[0] and nodes >= next_check:
+                    fn, interlude = interlude[1], None
+                    for seed in fn(progress()):
+                        self._seed(seed, offer)
+                    el = clock.elapsed()
+                if beside is not None and nodes >= next_check:
+                    for seed in beside(el, False):
+                        self._seed(seed, offer)
+                    if stop is None:
+                        next_check = nodes + STOP_EVERY
+                if splitting and interlude is None and partner is None and nodes >= next_check:
+                    plans = split(el)
+                    if plans is not None:
+                        splitting = False
+                        if fork(plans) is False:
+                            splitting = True
+                    if stop is None:
+                        next_check = nodes + STOP_EVERY
+                if stop is not None and (nodes >= next_check or nodes >= node_cap or idle):
+                    next_check = nodes + STOP_EVERY
+                    pr = progress()
+                    if stop(pr):
+                        cancelled = isinstance(stop, Cancelled) or (
+                            isinstance(stop, AnyOf) and stop.cancelled(pr))
+                        status = Status.CANCELLED if cancelled else None
+                        stopped_by = "cancelled" if cancelled else "limit"
+                        break
+                if held > max_open_bytes:
+                    shed()
+                    if held > max_open_bytes:
+                        stopped_by = "memory"
+                        break
+                    if not open_heap and diving is None and partner is None:
+                        break
+                if el - last_report >= REPORT_EVERY_S:
+                    last_report = el
+                    cb.on_progress(progress())
+                if idle:
                     continue
-                if b > threshold():
-                    self.stats_pruned += 1
-                    discard(node)
-                    continue
-                if dp_from is not None and k < dp_from and self.dp is not None:
-                    # made before the DP bound: bound it again, back in line
-                    v = self.dp.value(node.loc, node.picked, node.placed, node.accrued)
-                    if v > threshold():
+                if diving is not None:
+                    # a dive: depth first into the child of least bound, so that
+                    # complete plans (incumbents) come early on large problems
+                    node, diving = diving, None
+                    if node.dead or node.expanded or node.bound > threshold():
+                        discard(node)
+                        continue
+                else:
+                    b, _, k, node = heapq.heappop(open_heap)
+                    if node.dead or node.expanded:
+                        continue
+                    if b > threshold():
                         self.stats_pruned += 1
                         discard(node)
                         continue
-                    if v > b:
-                        node.bound = v
-                        counter += 1
-                        heapq.heappush(open_heap, (v, -node.depth, counter, node))
-                        continue
-            nodes += 1
-            expanding = node.bound  # off the heap while its children are made
-            kids = expand(node)
-            expanding = np.inf
-            if kids and (node.dive or nodes >= next_dive):
-                if not node.dive:
-                    next_dive = nodes + DIVE_EVERY
-                diving = min(kids, key=lambda c: (c.bound, -c.depth))
-                diving.dive = True
+                    if dp_from is not None and k < dp_from and self.dp is not None:
+                        # made before the DP bound: bound it again, back in line
+                        v = self.dp.value(node.loc, node.picked, node.placed, node.accrued)
+                        if v > threshold():
+                            self.stats_pruned += 1
+                            discard(node)
+                            continue
+                        if v > b:
+                            node.bound = v
+                            counter += 1
+                            heapq.heappush(open_heap, (v, -node.depth, counter, node))
+                            continue
+                nodes += 1
+                expanding = node.bound  # off the heap while its children are made
+                kids = expand(node)
+                expanding = np.inf
+                if kids and (node.dive or nodes >= next_dive):
+                    if not node.dive:
+                        next_dive = nodes + DIVE_EVERY
+                    diving = min(kids, key=lambda c: (c.bound, -c.depth))
+                    diving.dive = True
 
+        except BaseException:
+            if partner is not None:
+                if partner.child:
+                    os._exit(1)  # the child never returns into the caller
+                partner.close(0.0)  # (e.g. Ctrl-C): the child ends with the parent's search
+            raise
+        if partner is not None and partner.child:
+            try:
+                final = self._partner_final(at_fork, nodes, open_heap, shed_lb, stopped_by,
+                                            best_node, bandrec, peak)
+            except BaseException:
+                os._exit(1)
+            partner.finish(final)  # (never returns)
         if beside is not None:  # what it found until it stopped
             for seed in beside(clock.elapsed(), True):
                 self._seed(seed, offer)
+        their_lb = np.inf  # the least bound the partner left open
+        if partner is not None:
+            partner.close()
+            fin = partner.final
+            if fin is None:  # gone without its last word: what it last said holds
+                their_lb = partner.lower_bound
+                stopped_by = stopped_by or "limit"
+            else:
+                for seed in fin["plans"]:
+                    self._seed(seed, offer)
+                their_lb = fin["lower_bound"]
+                nodes += fin["nodes"]
+                self.stats_dominated += fin["dominated"]
+                self.stats_pruned += fin["pruned"]
+                self.stats_shed += fin["shed"]
+                peak += fin["peak"]
+                if fin["stopped_by"] == "memory":
+                    stopped_by = stopped_by or "memory"
+            partner = None
         finished = True
         if status is None:
-            unproven = bool(open_heap) or shed_lb < best_cost - 1e-9 * max(1.0, abs(best_cost))
+            unproven = bool(open_heap) or min(shed_lb, their_lb) < best_cost - 1e-9 * max(
+                1.0, abs(best_cost))
             status = Status.FEASIBLE if unproven else Status.OPTIMAL
-            if not open_heap and unproven:
+            if not open_heap and unproven and stopped_by is None:
                 stopped_by = "memory"  # what was shed kept it from a proof
         # what the open nodes (not expanded, not dominated) hold when it stops
         live = [e[3] for e in open_heap if not (e[3].dead or e[3].expanded)]
@@ -950,7 +1079,7 @@ class BranchAndBound:
             if not np.isfinite(best_cost):
                 status = Status.INFEASIBLE
         else:
-            lower = pr.lower_bound
+            lower = min(pr.lower_bound, their_lb)
             if not np.isfinite(best_cost) and status != Status.CANCELLED:
                 status = Status.UNKNOWN
         cb.on_progress(pr)
@@ -982,6 +1111,19 @@ class BranchAndBound:
             dominated=self.stats_dominated, pruned=self.stats_pruned,
             peak_time_bytes=peak,
         )
+
+    def _partner_final(self, at_fork, nodes, open_heap, shed_lb, stopped_by, best_node,
+                       bandrec, peak) -> dict:
+        """The child's last word: its counts since the fork, the least bound
+        it left open (inf: its half is done), its best plan and its band."""
+        live = [e for e in open_heap if not (e[3].dead or e[3].expanded)]
+        plans = [] if best_node is None else [best_node.actions()]
+        if bandrec is not None:
+            plans += [n.actions() for _, n in bandrec.plans.values() if n is not best_node]
+        return {"nodes": nodes - at_fork[0], "dominated": self.stats_dominated - at_fork[1],
+                "pruned": self.stats_pruned - at_fork[2], "shed": self.stats_shed - at_fork[3],
+                "peak": peak, "stopped_by": stopped_by, "plans": plans,
+                "lower_bound": float(min(min((e[0] for e in live), default=np.inf), shed_lb))}
 
     def _build_dp(self, root_bound: Optional[float], picked0: int,
                   incumbent: float) -> Optional[tuple]:

@@ -1,0 +1,201 @@
+"""The branch and bound with its forked partner (planner/search/partner.py):
+the two halves of the open list searched at once give the exhaustive
+enumerator's optimum and band, the limits and cancellation stop both, a
+partner killed with SIGKILL has its half searched again, and no process is
+left behind."""
+
+from __future__ import annotations
+
+import os
+import signal
+
+import numpy as np
+import pytest
+
+import planner.search as search
+from planner.plan import Instance, evaluate
+from planner.presets import random_scenario
+from planner.samples import build_world
+from planner.search import Callbacks, Status, solve
+from planner.search import bnb
+from planner.search.bnb import BranchAndBound, greedy_plan
+from planner.search.partner import Partner
+from planner.search.stop import AnyOf, Cancelled, MaxRuntime
+
+from .enumerator import enumerate_plans
+from .test_band import with_band
+from .test_enumerate import CASES, small_instance
+
+
+def gone(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return True
+    return False
+
+
+@pytest.fixture
+def forks(monkeypatch):
+    """The pids of the partners forked during the test (seen from the
+    parent); each must be gone (reaped) when the search has returned."""
+    pids: list[int] = []
+    real = Partner.fork.__func__
+
+    def fork(cls):
+        p = real(cls)
+        if not p.child:
+            pids.append(p.other)
+        return p
+
+    monkeypatch.setattr(Partner, "fork", classmethod(fork))
+    # the split asked at every expansion, so that small searches split too
+    monkeypatch.setattr(bnb, "STOP_EVERY", 1)
+    yield pids
+    assert all(gone(pid) for pid in pids)
+
+
+def at_once(elapsed):
+    return []  # the partner at the first look with two open nodes
+
+
+def wide(n, seed, samples=200):
+    sc = random_scenario(n, seed, samples=samples, window_minutes=(10.0, 25.0))
+    return Instance.build(sc, build_world(sc, samples=samples))
+
+
+@pytest.mark.parametrize("k", CASES)
+def test_split_search_matches_exhaustive_enumeration(k, forks):
+    sc = small_instance(k)
+    inst = Instance.build(sc)
+    ref = enumerate_plans(sc, inst.world)
+    alone = BranchAndBound(inst).solve(incumbent_actions=greedy_plan(inst))
+    res = BranchAndBound(inst).solve(incumbent_actions=greedy_plan(inst), split=at_once)
+    if not np.isfinite(ref.cost):
+        assert res.status == Status.INFEASIBLE and res.best is None
+        return
+    assert res.status == Status.OPTIMAL
+    check = evaluate(inst, res.best.actions)
+    assert check.feasible, check.violations
+    assert check.cost == pytest.approx(ref.cost, rel=1e-9, abs=1e-9)
+    assert res.lower_bound == pytest.approx(ref.cost, rel=1e-9, abs=1e-9)
+
+
+def test_the_split_happens_on_most_of_those_cases(forks):
+    split = 0
+    for k in [k for k in CASES if k % 6 >= 3]:  # 4 to 6 goals
+        inst = Instance.build(small_instance(k))
+        before = len(forks)
+        BranchAndBound(inst).solve(incumbent_actions=greedy_plan(inst), split=at_once)
+        split += len(forks) > before
+    assert split >= 25  # 26 of the 33 when written (the others end before two nodes are open)
+
+
+@pytest.mark.parametrize("k", [k for k in range(40) if k % 10 != 7])
+def test_split_band_equals_enumerated_band(k, forks):
+    sc = with_band(small_instance(k), band=[0.1, 0.25, 0.6][k % 3])
+    inst = Instance.build(sc)
+    ref = enumerate_plans(sc, inst.world)
+    div = sc.diversity
+    res = BranchAndBound(inst).solve(band=div.band, band_limit=div.band_limit, collect_band=True,
+                                     incumbent_actions=greedy_plan(inst), split=at_once)
+    if not np.isfinite(ref.cost):
+        assert res.status == Status.INFEASIBLE and res.band == []
+        return
+    assert res.status == Status.OPTIMAL
+    limit = (1 + div.band) * ref.cost + 1e-9
+    expect = {key: c for key, c in ref.plans.items() if c <= limit}
+    got = {tuple(p.attempted): p.cost for p in res.band}
+    assert set(got) == set(expect)
+    for key, c in got.items():
+        assert c == pytest.approx(expect[key], rel=1e-9, abs=1e-9)
+
+
+class Record(Callbacks):
+    def __init__(self):
+        self.progress, self.incumbents = [], []
+
+    def on_progress(self, progress):
+        self.progress.append(progress)
+
+    def on_incumbent(self, cost, progress):
+        self.incumbents.append(cost)
+
+
+def test_split_counts_both_halves_and_reports_sound_progress(forks):
+    inst = wide(10, 1)
+    alone = BranchAndBound(inst).solve(incumbent_actions=greedy_plan(inst))
+    rec = Record()
+    res = BranchAndBound(inst).solve(incumbent_actions=greedy_plan(inst), split=at_once,
+                                     callbacks=rec)
+    assert len(forks) == 1
+    assert alone.status == res.status == Status.OPTIMAL
+    assert res.best.cost == pytest.approx(alone.best.cost, rel=1e-12)
+    # both halves' expansions are counted: about the search's alone (the
+    # halves lose each other's dominance tests, so somewhat more)
+    assert 0.9 * alone.nodes <= res.nodes <= 2.0 * alone.nodes
+    opt = res.best.cost * (1 + 1e-9)
+    assert all(p.lower_bound <= opt for p in rec.progress)
+    nodes = [p.nodes for p in rec.progress]
+    assert nodes == sorted(nodes)
+    assert rec.incumbents and min(rec.incumbents) == pytest.approx(res.best.cost, rel=1e-12)
+
+
+def test_a_partner_killed_outright_has_its_half_searched_again(forks):
+    inst = wide(10, 0)
+    alone = BranchAndBound(inst).solve(incumbent_actions=greedy_plan(inst))
+    killed = []
+
+    class Kill(Callbacks):
+        def on_progress(self, progress):
+            if forks and not killed:
+                os.kill(forks[0], signal.SIGKILL)
+                killed.append(progress.nodes)
+
+    res = BranchAndBound(inst).solve(incumbent_actions=greedy_plan(inst), split=at_once,
+                                     callbacks=Kill())
+    assert killed, "the search ended before the partner could be killed"
+    assert res.status == Status.OPTIMAL
+    assert res.best.cost == pytest.approx(alone.best.cost, rel=1e-12)
+    assert res.lower_bound == pytest.approx(alone.best.cost, rel=1e-12)
+
+
+def test_a_time_limit_stops_both_and_keeps_a_sound_bound(forks):
+    inst = wide(12, 0)
+    res = BranchAndBound(inst).solve(incumbent_actions=greedy_plan(inst), split=at_once,
+                                     stop=MaxRuntime(0.5))
+    assert len(forks) == 1
+    assert res.status == Status.FEASIBLE and res.stopped_by == "limit"
+    assert res.elapsed_s < 5.0
+    assert res.lower_bound <= res.best.cost
+    assert res.best is not None and evaluate(inst, res.best.actions).feasible
+
+
+def test_a_cancellation_stops_both(forks):
+    inst = wide(12, 0)
+    seen = []
+
+    class Count(Callbacks):
+        def on_progress(self, progress):
+            seen.append(progress)
+
+    res = BranchAndBound(inst).solve(
+        incumbent_actions=greedy_plan(inst), split=at_once, callbacks=Count(),
+        stop=AnyOf(Cancelled(lambda: len(seen) >= 3), MaxRuntime(30)))
+    assert len(forks) == 1
+    assert res.status == Status.CANCELLED and res.stopped_by == "cancelled"
+
+
+def test_solve_forks_a_partner_on_two_cores_only(forks, monkeypatch):
+    inst = wide(9, 0)
+    monkeypatch.setattr(search, "SPLIT_AFTER_S", 0.0)
+    monkeypatch.setattr(search, "LOCAL_BESIDE_AFTER_S", 0.0)
+    monkeypatch.setattr(search, "LOCAL_BESIDE_STAGNATION", 0)  # done after its first descent
+    one = solve(inst, workers=1, time_limit=60)
+    assert forks == []
+    solve(inst, workers=2, node_limit=10**6)
+    assert forks == []  # a node limit is exact only in one process
+    two = solve(inst, workers=2, time_limit=60)
+    assert len(forks) == 1
+    assert one.status == two.status == Status.OPTIMAL
+    assert two.best.cost == pytest.approx(one.best.cost, rel=1e-12)
