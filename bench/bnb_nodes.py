@@ -39,8 +39,11 @@ ROOT = Path(__file__).resolve().parent.parent
 
 
 def peak_rss_mib() -> float:
-    """Peak resident memory of this process so far, MiB (Linux: ru_maxrss in KiB)."""
-    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
+    """Peak resident memory of this process so far plus that of the largest
+    of its children that ended (the search's partner and local-search
+    helpers run beside it), MiB (Linux: ru_maxrss in KiB)."""
+    return (resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+            + resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss) / 1024.0
 
 
 def time_bytes_mib(result) -> Optional[float]:

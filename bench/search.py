@@ -398,7 +398,8 @@ def run_row(row: Row, scenario, args) -> Row:
     world = build_world(scenario, samples=args.samples)
     inst = Instance.build(scenario, world)  # built once: both solvers, same samples
     if args.baseline:
-        b, btrace = timed_solve(inst, row.time_limit, local_search=False)
+        kw = {"partner": False} if args.baseline_partner else {"local_search": False}
+        b, btrace = timed_solve(inst, row.time_limit, **kw)
         row.base = {"status": b.status.value, "s": b.elapsed_s, "nodes": b.nodes, "gap": b.gap,
                     "cost": b.best.cost if b.best else None, "trace": btrace}
     r, row.trace = timed_solve(inst, row.time_limit)
@@ -619,6 +620,9 @@ def parse_args(argv: Optional[list[str]] = None) -> argparse.Namespace:
     p.add_argument("--baseline", action="store_true",
                    help="also run every row with solve(local_search=False) in the same "
                         "process and print the before/after table")
+    p.add_argument("--baseline-partner", action="store_true",
+                   help="with --baseline: the baseline is solve(partner=False), the branch "
+                        "and bound without its forked partner, instead")
     p.add_argument("--make-best-known", type=float, default=None, metavar="S",
                    help="instead of the benchmark: run the local search S s on every random "
                         "row and store the best plans in bench/best_known.json")
@@ -674,7 +678,9 @@ def main(argv: Optional[list[str]] = None) -> int:
     print(summary(rows, args.size_list))
     if args.baseline:
         print()
-        print("Before (solve(local_search=False)) and after (solve() with the local search), "
+        before = ("solve(partner=False)", "solve() with its partner") if args.baseline_partner \
+            else ("solve(local_search=False)", "solve() with the local search")
+        print(f"Before ({before[0]}) and after ({before[1]}), "
               "same process, same instances; 't 1% s': first incumbent within 1 % of the best "
               "known plan (bench/best_known.json or this run's, whichever is cheaper); "
               "'vs best': the answer at the cap over the best known")
