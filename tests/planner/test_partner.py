@@ -199,3 +199,59 @@ def test_solve_forks_a_partner_on_two_cores_only(forks, monkeypatch):
     assert len(forks) == 1
     assert one.status == two.status == Status.OPTIMAL
     assert two.best.cost == pytest.approx(one.best.cost, rel=1e-12)
+
+
+PARENT = r"""
+import sys
+from planner.plan import Instance
+from planner.presets import random_scenario
+from planner.samples import build_world
+from planner.search.bnb import BranchAndBound, greedy_plan
+from planner.search.partner import Partner
+
+real = Partner.fork.__func__
+
+def fork(cls):
+    p = real(cls)
+    if not p.child:
+        print(p.other, flush=True)
+    return p
+
+Partner.fork = classmethod(fork)
+sc = random_scenario(12, 0, samples=200, window_minutes=(10.0, 25.0))
+inst = Instance.build(sc, build_world(sc, samples=200))
+BranchAndBound(inst).solve(incumbent_actions=greedy_plan(inst), split=lambda el: [])
+print("done", flush=True)
+"""
+
+
+def running(pid: int) -> bool:
+    """Alive and not a zombie (an orphan's zombie waits for whoever adopts it)."""
+    try:
+        with open(f"/proc/{pid}/stat") as f:
+            return f.read().rsplit(")", 1)[1].split()[0] != "Z"
+    except FileNotFoundError:
+        return False
+
+
+def test_a_partner_stops_when_its_parent_is_killed_outright():
+    import subprocess
+    import sys
+    import time
+
+    proc = subprocess.Popen([sys.executable, "-c", PARENT], stdout=subprocess.PIPE, text=True,
+                            cwd=os.path.dirname(os.path.dirname(os.path.dirname(__file__))))
+    try:
+        child = int(proc.stdout.readline())
+        assert running(child)
+        time.sleep(0.3)
+        assert running(child)  # searching its half
+        proc.kill()
+        proc.wait()
+        end = time.monotonic() + 10
+        while running(child) and time.monotonic() < end:
+            time.sleep(0.05)
+        assert not running(child)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
