@@ -241,6 +241,7 @@ def test_a_partner_stops_when_its_parent_is_killed_outright():
 
     proc = subprocess.Popen([sys.executable, "-c", PARENT], stdout=subprocess.PIPE, text=True,
                             cwd=os.path.dirname(os.path.dirname(os.path.dirname(__file__))))
+    child = None
     try:
         child = int(proc.stdout.readline())
         assert running(child)
@@ -255,3 +256,5 @@ def test_a_partner_stops_when_its_parent_is_killed_outright():
     finally:
         if proc.poll() is None:
             proc.kill()
+        if child is not None and running(child):  # (the test failed): no search left behind
+            os.kill(child, signal.SIGKILL)
