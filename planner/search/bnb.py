@@ -49,7 +49,7 @@ REPORT_EVERY_S = 0.25  # progress reports: at least twice a second
 STOP_EVERY = 16  # expansions between two looks at the stopping criteria
 DIVE_EVERY = 200  # best-first expansions between two dives for incumbents
 POLL_IDLE_S = 0.02  # a parent done with its half waits this long for its partner's word
-PARTNER_MEMORY_SHARE = 0.8  # with a partner each keeps within this share of the limit (both: 2 GiB)
+PARTNER_MEMORY_SHARE = 0.5  # with a partner each keeps within this share of the memory limit
 DOMINANCE_LIST = 24  # entries kept per dominance key (more: no check; still exact)
 MAX_OPEN_BYTES = 5 * 2**28  # nodes' sample times: shed open nodes beyond this (1.25 GiB)
 SHED_TO = 0.6  # shedding at the memory limit goes down to this share of it
@@ -570,8 +570,10 @@ class BranchAndBound:
         expanding = np.inf
         finished = False
         self.stats_shed = 0
+        self.stats_partner = None  # (parent) when the partner was forked, and why taken back
         partner = None  # the forked partner (see split), in both processes
         at_fork = (0, 0, 0, 0)  # (child) nodes, dominated, pruned, shed when it was forked
+        pair_peak = 0  # the most bytes of times the parent and its partner held at once (about)
         max_open_bytes = self.max_open_bytes
 
         def threshold() -> float:
@@ -893,6 +895,36 @@ class BranchAndBound:
                 lb = min(open_heap[0][0] if open_heap else np.inf, shed_lb, expanding)
                 partner.send(("status", nodes - at_fork[0], float(lb), len(open_heap)))
 
+        def merge(fin: dict) -> None:
+            """The child's last word: its plans offered, its counts added."""
+            nonlocal nodes, pair_peak
+            for seed in fin["plans"]:
+                self._seed(seed, offer)
+            nodes += fin["nodes"]
+            self.stats_dominated += fin["dominated"]
+            self.stats_pruned += fin["pruned"]
+            self.stats_shed += fin["shed"]
+            pair_peak = max(pair_peak, peak + fin["peak"])
+
+        def take_back() -> None:
+            """Search the child's half here again (it is gone, or it gave its
+            half back at its share of the memory), alone within the whole
+            limit from now on."""
+            nonlocal partner, splitting, max_open_bytes
+            self.stats_partner["taken_back"] = "lost" if partner.lost and partner.final is None \
+                else "memory"
+            if partner.final is None and not partner.lost:
+                partner.close()  # asked to stop: its last word, then it is gone
+            else:
+                partner.close(0.0)
+            if partner.final is not None:
+                merge(partner.final)
+            for e in partner.theirs:
+                if not (e[3].dead or e[3].expanded):
+                    heapq.heappush(open_heap, e)
+            partner, splitting = None, False
+            max_open_bytes = self.max_open_bytes
+
         def fork(plans: Sequence) -> bool:
             """Split the open list with a forked partner (False: no split)."""
             nonlocal partner, open_heap, diving, cb, stop, beside, at_fork, max_open_bytes
@@ -907,6 +939,8 @@ class BranchAndBound:
                 return True
             # each of the two keeps within a share of the memory limit
             max_open_bytes = int(max_open_bytes * PARTNER_MEMORY_SHARE)
+            self.stats_partner = {"forked_at_nodes": nodes, "forked_at_s": clock.elapsed(),
+                                  "taken_back": None}
             diving = None
             if partner.child:
                 open_heap = live[1::2]
@@ -930,14 +964,10 @@ class BranchAndBound:
                     if partner.child and (partner.lost or partner.stop_asked):
                         stopped_by = "limit"
                         break
-                    if partner.lost and partner.final is None:
-                        # the child is gone: its half is searched here again
-                        for e in partner.theirs:
-                            if not (e[3].dead or e[3].expanded):
-                                heapq.heappush(open_heap, e)
-                        partner.close(0.0)
-                        partner, splitting = None, False
-                        max_open_bytes = self.max_open_bytes
+                    fin = partner.final
+                    if (partner.lost and fin is None) or (
+                            fin is not None and fin["stopped_by"] == "memory"):
+                        take_back()  # gone, or it gave its half back: searched here again
                         continue
                     el = clock.elapsed()
                 if dp_pending and nodes >= dp_at:
@@ -978,6 +1008,15 @@ class BranchAndBound:
                         status = Status.CANCELLED if cancelled else None
                         stopped_by = "cancelled" if cancelled else "limit"
                         break
+                if held > max_open_bytes and partner is not None:
+                    # at its share of the memory: the search goes on in one
+                    # process within the whole limit (the child gives its
+                    # half back; the parent takes the child's back)
+                    if partner.child:
+                        stopped_by = "memory"
+                        break
+                    take_back()
+                    continue
                 if held > max_open_bytes:
                     shed()
                     if held > max_open_bytes:
@@ -1051,16 +1090,8 @@ class BranchAndBound:
                 their_lb = partner.lower_bound
                 stopped_by = stopped_by or "limit"
             else:
-                for seed in fin["plans"]:
-                    self._seed(seed, offer)
+                merge(fin)
                 their_lb = fin["lower_bound"]
-                nodes += fin["nodes"]
-                self.stats_dominated += fin["dominated"]
-                self.stats_pruned += fin["pruned"]
-                self.stats_shed += fin["shed"]
-                peak += fin["peak"]
-                if fin["stopped_by"] == "memory":
-                    stopped_by = stopped_by or "memory"
             partner = None
         finished = True
         if status is None:
@@ -1109,7 +1140,7 @@ class BranchAndBound:
             band=band_evals, first_incumbent_s=first_inc_s, stopped_by=stopped_by,
             band_complete=band_complete,
             dominated=self.stats_dominated, pruned=self.stats_pruned,
-            peak_time_bytes=peak,
+            peak_time_bytes=max(peak, pair_peak),
         )
 
     def _partner_final(self, at_fork, nodes, open_heap, shed_lb, stopped_by, best_node,

@@ -258,3 +258,19 @@ def test_a_partner_stops_when_its_parent_is_killed_outright():
             proc.kill()
         if child is not None and running(child):  # (the test failed): no search left behind
             os.kill(child, signal.SIGKILL)
+
+
+def test_at_its_share_of_the_memory_the_search_goes_on_in_one_process(forks):
+    inst = wide(10, 0)
+    alone = BranchAndBound(inst).solve(incumbent_actions=greedy_plan(inst))
+    limit = int(1.2 * alone.peak_time_bytes)  # enough for one search, not for two halves
+    one = BranchAndBound(inst, max_open_bytes=limit)
+    ref = one.solve(incumbent_actions=greedy_plan(inst))
+    assert ref.status == Status.OPTIMAL and ref.stopped_by is None
+    bnb_ = BranchAndBound(inst, max_open_bytes=limit)
+    res = bnb_.solve(incumbent_actions=greedy_plan(inst), split=at_once)
+    assert len(forks) == 1
+    assert bnb_.stats_partner["taken_back"] == "memory"
+    assert res.status == Status.OPTIMAL and res.stopped_by is None
+    assert res.best.cost == pytest.approx(ref.best.cost, rel=1e-12)
+    assert res.peak_time_bytes <= limit * 1.05
