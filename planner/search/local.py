@@ -49,7 +49,6 @@ from __future__ import annotations
 import multiprocessing
 import os
 import random
-import signal
 from dataclasses import dataclass, field
 from typing import Callable, Optional, Sequence
 
@@ -57,6 +56,7 @@ import numpy as np
 
 from ..plan import EPS, Instance
 from .bnb import LegSums, success_limits
+from .partner import as_search_child, signals_held
 from .stop import Clock, Progress, StoppingCriterion
 
 _maximum = np.maximum
@@ -621,17 +621,13 @@ class Helper:
         args = (inst, [list(a) for a in initial], seed, time_limit, stagnation, send,
                 self._recv, os.getpid())
         self._proc = ctx.Process(target=_helper_main, args=args, daemon=True)
-        # Ctrl-C and SIGTERM blocked while it forks, so that neither reaches
-        # it before it has its own handlers (a SIGTERM handler of the
-        # parent's, e.g. huey's, would take it); a Ctrl-C that came meanwhile
-        # is raised here once they are unblocked, and then ends it too
-        old = signal.pthread_sigmask(signal.SIG_BLOCK, _FORK_SIGNALS)
+        # (a Ctrl-C that came while it forked is raised here, and ends it too)
         try:
             try:
-                self._proc.start()
+                with signals_held():
+                    self._proc.start()
             finally:
                 send.close()
-                signal.pthread_sigmask(signal.SIG_SETMASK, old)
         except BaseException:
             self.close()
             raise
@@ -678,13 +674,8 @@ class _ParentGone:
         return os.getppid() != self.parent
 
 
-_FORK_SIGNALS = {signal.SIGINT, signal.SIGTERM}
-
-
 def _helper_main(inst, initial, seed, time_limit, stagnation, conn, theirs, parent) -> None:
-    signal.signal(signal.SIGINT, signal.SIG_IGN)
-    signal.signal(signal.SIGTERM, signal.SIG_DFL)  # not a handler of the parent's (e.g. huey's)
-    signal.pthread_sigmask(signal.SIG_UNBLOCK, _FORK_SIGNALS)
+    as_search_child()
     # the parent's end closed here: with the parent gone, a send fails
     # (EPIPE) instead of waiting for a reader that no longer exists
     theirs.close()

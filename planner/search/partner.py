@@ -15,7 +15,9 @@ through a pipe:
 
 Both were one search until the fork, so every node the child searches is one
 the parent holds too (in its dominance lists, with its parent's times): if
-the child dies (``lost``), the parent searches the child's half again itself.
+the child dies (``lost``), or either reaches its half of the memory limit
+(the child then stops and says so), the parent searches the child's half
+again itself, alone within the whole limit.
 The child ignores Ctrl-C (the parent's to handle), dies of SIGTERM (no
 handler of the parent's, e.g. huey's, runs in it), stops when its parent is
 gone, and never returns into the caller: its search ends in ``os._exit``.
@@ -26,14 +28,37 @@ from __future__ import annotations
 import multiprocessing
 import os
 import signal
-from typing import Any, Optional
+from contextlib import contextmanager
+from typing import Any, Iterator, Optional
 
 from .stop import Clock
 
 STATUS_EVERY_S = 0.05  # the child's state, sent at most this often
 WAIT_DONE_S = 10.0  # at its end the parent waits at most this long for the child's last word
 
-_SIGNALS = {signal.SIGINT, signal.SIGTERM}
+FORK_SIGNALS = {signal.SIGINT, signal.SIGTERM}
+
+
+@contextmanager
+def signals_held() -> Iterator[None]:
+    """Ctrl-C and SIGTERM blocked while a search process forks (this one's
+    or ``local.Helper``'s), so that neither reaches the child before it has
+    its own handlers (``as_search_child``); one that came meanwhile reaches
+    the parent once they are unblocked."""
+    old = signal.pthread_sigmask(signal.SIG_BLOCK, FORK_SIGNALS)
+    try:
+        yield
+    finally:
+        signal.pthread_sigmask(signal.SIG_SETMASK, old)
+
+
+def as_search_child() -> None:
+    """In a forked search process: Ctrl-C is the parent's to handle
+    (ignored), SIGTERM ends it (no handler of the parent's, e.g. huey's,
+    runs), and both are unblocked again."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.signal(signal.SIGTERM, signal.SIG_DFL)
+    signal.pthread_sigmask(signal.SIG_UNBLOCK, FORK_SIGNALS)
 
 
 class Partner:
@@ -57,29 +82,20 @@ class Partner:
         none can be had); returns in both."""
         a, b = multiprocessing.Pipe(duplex=True)
         parent = os.getpid()
-        # Ctrl-C and SIGTERM blocked while it forks, so that neither reaches
-        # the child before it has its own handlers
-        old = signal.pthread_sigmask(signal.SIG_BLOCK, _SIGNALS)
-        pid = -1
         try:
-            pid = os.fork()
-            if pid == 0:
-                try:
-                    signal.signal(signal.SIGINT, signal.SIG_IGN)
-                    signal.signal(signal.SIGTERM, signal.SIG_DFL)
-                    signal.pthread_sigmask(signal.SIG_SETMASK, old)
-                    a.close()
-                except BaseException:
-                    os._exit(1)
-                return cls(b, True, parent)
-        except BaseException:
-            if pid == -1:
-                a.close()
-                b.close()
+            with signals_held():
+                pid = os.fork()
+                if pid == 0:
+                    try:
+                        as_search_child()
+                        a.close()
+                    except BaseException:
+                        os._exit(1)
+                    return cls(b, True, parent)
+        except OSError:
+            a.close()
+            b.close()
             raise
-        finally:
-            if pid != 0:
-                signal.pthread_sigmask(signal.SIG_SETMASK, old)
         b.close()
         return cls(a, False, pid)
 
