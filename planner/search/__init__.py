@@ -278,7 +278,7 @@ def _interlude(inst: Instance, greedy, time_limit, stop, cb, clock, helper: bool
 
 
 LOCAL_BESIDE_AFTER_S = 0.25  # the local search beside the branch and bound starts after this
-LOCAL_BESIDE_STAGNATION = 4  # it stops after this many times the interlude's rounds without gain
+LOCAL_BESIDE_STAGNATION = 2  # it stops after this many times the interlude's rounds without gain
 SPLIT_AFTER_S = 0.5  # the branch and bound forks its partner (see bnb.solve's split) from this
 
 
@@ -334,11 +334,11 @@ class _Beside:
     def split(self, elapsed: float) -> Optional[list]:
         """The branch and bound's ``split``: the second core is its
         partner's from ``SPLIT_AFTER_S`` on, once the local search is over
-        (it stagnated, or could not start).  Ended earlier, the local
-        search loses plans it would have found (bench/search.py, ended
-        after 1 s without gain: wide-12-0 within 1 % of its optimum at
-        7.2 s against 2.9 s), and the proofs gain little, as two busy
-        processes slow each other on this host."""
+        (it stagnated, or could not start).  Ended after 1 s without gain,
+        the local search lost plans it would have found (bench/search.py:
+        wide-12-0 within 1 % of its optimum at 7.2 s against 2.9 s); after
+        twice the interlude's rounds without gain rather than 4 times, the
+        proofs of wide 12 and 15 came sooner (docs/model.md, section 6)."""
         if elapsed < SPLIT_AFTER_S:
             return None
         h = self.helper
