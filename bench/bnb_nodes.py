@@ -15,9 +15,11 @@ both versions must expand the same nodes and return the same plan and cost
 of the bound gives).
 The seconds ratio is base / new (above 1: the new version is faster).
 
-``peak_rss_mib`` and ``time_bytes_mib`` are small helpers for other benches
-(bench/search.py): the process's peak resident memory so far, and the most
-bytes of sample times a search's nodes held at once (``peak_time_bytes``).
+``peak_rss_mib``, ``PeakMemory`` and ``time_bytes_mib`` are small helpers
+for other benches (bench/search.py): the process's peak resident memory so
+far, the most memory a process and its children held at once while a search
+ran, and the most bytes of sample times a search's nodes held at once
+(``peak_time_bytes``).
 
 A report, not a test: it always exits 0.
 """
@@ -26,10 +28,12 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import resource
 import subprocess
 import sys
 import tempfile
+import threading
 from pathlib import Path
 from typing import Optional
 
@@ -44,6 +48,77 @@ def peak_rss_mib() -> float:
     helpers run beside it), MiB (Linux: ru_maxrss in KiB)."""
     return (resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
             + resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss) / 1024.0
+
+
+class PeakMemory:
+    """The most memory this process and its descendants (the search's
+    partner and local-search helpers) held at once while it was entered:
+    the sum of their proportional set sizes (Linux ``Pss`` of
+    /proc/PID/smaps_rollup: a page they share after a fork counts once,
+    split among them), sampled by a thread every ``interval`` seconds (a
+    peak shorter than that may be missed; reading takes about half a
+    millisecond a GiB).  ``mib``: the peak in MiB (None: /proc not readable)."""
+
+    def __init__(self, interval: float = 0.05):
+        self.interval = interval
+        self.peak_kib: Optional[int] = None
+        self._stop = threading.Event()
+        self._thread: Optional[threading.Thread] = None
+
+    @staticmethod
+    def _tree(pid: int) -> list[int]:
+        out, todo = [], [pid]
+        while todo:
+            p = todo.pop()
+            out.append(p)
+            try:
+                for tid in os.listdir(f"/proc/{p}/task"):
+                    with open(f"/proc/{p}/task/{tid}/children") as f:
+                        todo.extend(int(c) for c in f.read().split())
+            except OSError:  # it ended meanwhile
+                pass
+        return out
+
+    @classmethod
+    def sample_kib(cls) -> Optional[int]:
+        """The summed Pss of this process and its descendants now, KiB."""
+        total, seen = 0, False
+        for p in cls._tree(os.getpid()):
+            try:
+                with open(f"/proc/{p}/smaps_rollup") as f:
+                    for line in f:
+                        if line.startswith("Pss:"):
+                            total += int(line.split()[1])
+                            seen = True
+                            break
+            except OSError:  # it ended meanwhile, or no such file (not Linux)
+                pass
+        return total if seen else None
+
+    def _note(self) -> None:
+        k = self.sample_kib()
+        if k is not None and (self.peak_kib is None or k > self.peak_kib):
+            self.peak_kib = k
+
+    def _run(self) -> None:
+        while not self._stop.wait(self.interval):
+            self._note()
+
+    def __enter__(self) -> "PeakMemory":
+        self._note()
+        self._thread = threading.Thread(target=self._run, name="peak-memory", daemon=True)
+        self._thread.start()
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self._stop.set()
+        if self._thread is not None:
+            self._thread.join()
+        self._note()
+
+    @property
+    def mib(self) -> Optional[float]:
+        return None if self.peak_kib is None else self.peak_kib / 1024.0
 
 
 def time_bytes_mib(result) -> Optional[float]:

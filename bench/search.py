@@ -34,7 +34,7 @@ from typing import Optional
 
 
 from tables import f_num, table  # bench/tables.py
-from bnb_nodes import peak_rss_mib, time_bytes_mib  # bench/bnb_nodes.py
+from bnb_nodes import PeakMemory, peak_rss_mib, time_bytes_mib  # bench/bnb_nodes.py
 from planner.plan import Evaluation, Instance, evaluate
 from planner.presets import load_preset, random_scenario
 from planner.samples import build_world
@@ -330,6 +330,7 @@ class Row:
     best_known: Optional[float] = None  # least cost known (bench/best_known.json, this run)
     best_known_src: str = ""
     times_mib: Optional[float] = None  # most MiB of sample times the B&B's nodes held at once
+    peak_mib: Optional[float] = None  # most memory its processes held at once (PeakMemory)
     trace: list[tuple[float, float]] = field(default_factory=list)  # (s, incumbent cost)
     base: Optional[dict] = None  # the same row with solve(local_search=False)
 
@@ -388,10 +389,11 @@ def timed_solve(inst: Instance, limit: float, **kw):
         def on_incumbent(self, cost, progress):
             trace.append((time.perf_counter() - t0, float(cost)))
 
-    r = solve(inst, time_limit=limit, callbacks=Rec(), **kw)
+    with PeakMemory() as mem:
+        r = solve(inst, time_limit=limit, callbacks=Rec(), **kw)
     if r.best is not None and (not trace or r.best.cost < trace[-1][1] - COST_EPS):
         trace.append((time.perf_counter() - t0, r.best.cost))
-    return r, trace
+    return r, trace, mem.mib
 
 
 def run_row(row: Row, scenario, args) -> Row:
@@ -399,10 +401,10 @@ def run_row(row: Row, scenario, args) -> Row:
     inst = Instance.build(scenario, world)  # built once: both solvers, same samples
     if args.baseline:
         kw = {"partner": False} if args.baseline_partner else {"local_search": False}
-        b, btrace = timed_solve(inst, row.time_limit, **kw)
+        b, btrace, _ = timed_solve(inst, row.time_limit, **kw)
         row.base = {"status": b.status.value, "s": b.elapsed_s, "nodes": b.nodes, "gap": b.gap,
                     "cost": b.best.cost if b.best else None, "trace": btrace}
-    r, row.trace = timed_solve(inst, row.time_limit)
+    r, row.trace, row.peak_mib = timed_solve(inst, row.time_limit)
     known = load_best_known().get(best_key(row.family, row.goals, row.seed, args.samples)) \
         if row.family else None
     cands = [(c, src) for c, src in (
@@ -453,7 +455,7 @@ def fmt_actions(actions) -> str:
 def main_table(rows: list[Row]) -> str:
     headers = ["instance", "goals", "nodes", "B&B s", "status", "gap", "1st inc s",
                "B&B cost", "t 1% s", "vs best", "share of exh.", "OR cost", "cost ratio", "OR s",
-               "time ratio", "OR feasible", "times MiB"]
+               "time ratio", "OR feasible", "times MiB", "peak MiB"]
     body = []
     for r in rows:
         share = "-"
@@ -467,9 +469,9 @@ def main_table(rows: list[Row]) -> str:
             f_num(r.gap, ".4f"), f_num(r.first_inc_s, ".5f"), f_num(r.bnb_cost, ".3f"),
             f_num(r.t_within, ".2f"), pct(r.vs_best), share,
             f_num(r.ort_cost, ".3f"), f_num(r.cost_ratio, ".4f"), f_num(ort_s, ".2f"),
-            f_num(tratio, ".3f"), feas, f_num(r.times_mib, ".0f"),
+            f_num(tratio, ".3f"), feas, f_num(r.times_mib, ".0f"), f_num(r.peak_mib, ".0f"),
         ])
-    return table(headers, body, right={1, 2, 3, 5, 6, 7, 8, 9, 10, 11, 12, 13, 14, 16})
+    return table(headers, body, right={1, 2, 3, 5, 6, 7, 8, 9, 10, 11, 12, 13, 14, 16, 17})
 
 
 def pct(x: Optional[float]) -> str:
@@ -553,7 +555,12 @@ def summary(rows: list[Row], sizes: list[int]) -> str:
     if mibs:
         worst, name = max(mibs)
         add("sample times held by any search <= 2048 MiB (issue 10)",
-            f"most {worst:.0f} MiB ({name}); whole run's peak resident {peak_rss_mib():.0f} MiB",
+            f"most {worst:.0f} MiB ({name})", worst <= 2048)
+    peaks = [(r.peak_mib, r.name) for r in rows if r.peak_mib is not None]
+    if peaks:
+        worst, name = max(peaks)
+        add("peak memory of any search <= 2048 MiB (issue 10)",
+            f"most {worst:.0f} MiB ({name}; the bench's process and the search's, Pss)",
             worst <= 2048)
 
     for fam, kind in (("random", "random"), ("random wide-window", "wide")):
@@ -694,7 +701,11 @@ def main(argv: Optional[list[str]] = None) -> int:
             print(f"  {name}: {n}")
     print()
     print(f"total wall time {time.perf_counter() - t_all:.1f} s; peak resident memory "
-          f"{peak_rss_mib():.0f} MiB (whole run; times MiB: per search)")
+          f"{peak_rss_mib():.0f} MiB (whole run, this process's peak plus its largest "
+          f"child's: pages shared after a fork count twice); times MiB: the most the "
+          f"search's nodes held in sample times; peak MiB: the most this process and the "
+          f"search's processes held at once while it ran (their Pss, a shared page once, "
+          f"sampled every 50 ms)")
     return 0
 
 
