@@ -36,8 +36,10 @@ class Settings(BaseSettings):
     heartbeat_s: float = Field(5.0, gt=0)
     stale_s: float = Field(30.0, gt=0)
     workers: Optional[int] = Field(None, ge=1, description="processes for a review's re-solves; "
-                                   "with 2 or more, from 16 goals a second local search runs "
-                                   "beside the scenario's own")
+                                   "with 2 or more, the scenario's own solve uses a second "
+                                   "process too: its local search beside the branch and bound "
+                                   "(9 to 15 goals) or a second local search beside its own "
+                                   "(16 or more), then the branch and bound's partner")
     worker_nice: int = Field(10, ge=0, le=19, description="how much lower the planning "
                              "workers' CPU priority is than the app's (0: the same)")
     max_body_bytes: int = 1 << 20
