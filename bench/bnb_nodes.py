@@ -27,6 +27,7 @@ A report, not a test: it always exits 0.
 from __future__ import annotations
 
 import argparse
+import ctypes
 import json
 import os
 import resource
@@ -62,6 +63,7 @@ class PeakMemory:
     def __init__(self, interval: float = 0.05):
         self.interval = interval
         self.peak_kib: Optional[int] = None
+        self.before_kib: Optional[int] = None  # when entered (after trim_heap)
         self._stop = threading.Event()
         self._thread: Optional[threading.Thread] = None
 
@@ -105,6 +107,8 @@ class PeakMemory:
             self._note()
 
     def __enter__(self) -> "PeakMemory":
+        trim_heap()
+        self.before_kib = self.sample_kib()
         self._note()
         self._thread = threading.Thread(target=self._run, name="peak-memory", daemon=True)
         self._thread.start()
@@ -119,6 +123,23 @@ class PeakMemory:
     @property
     def mib(self) -> Optional[float]:
         return None if self.peak_kib is None else self.peak_kib / 1024.0
+
+    @property
+    def added_mib(self) -> Optional[float]:
+        """The peak over what the process held when entered: the search's own."""
+        if self.peak_kib is None or self.before_kib is None:
+            return None
+        return (self.peak_kib - self.before_kib) / 1024.0
+
+
+def trim_heap() -> None:
+    """Give the memory the process freed back to the system (glibc's
+    malloc_trim), so that what an earlier search freed does not count in the
+    next one's peak; nothing where there is no glibc."""
+    try:
+        ctypes.CDLL("libc.so.6").malloc_trim(0)
+    except (OSError, AttributeError):
+        pass
 
 
 def time_bytes_mib(result) -> Optional[float]:

@@ -331,6 +331,7 @@ class Row:
     best_known_src: str = ""
     times_mib: Optional[float] = None  # most MiB of sample times the B&B's nodes held at once
     peak_mib: Optional[float] = None  # most memory its processes held at once (PeakMemory)
+    added_mib: Optional[float] = None  # that over what the bench's process held before
     trace: list[tuple[float, float]] = field(default_factory=list)  # (s, incumbent cost)
     base: Optional[dict] = None  # the same row with solve(local_search=False)
 
@@ -383,17 +384,17 @@ def excess(cost: Optional[float], best: Optional[float]) -> Optional[float]:
 def timed_solve(inst: Instance, limit: float, **kw):
     """solve() with the time of every incumbent (wall clock from the call)."""
     trace: list[tuple[float, float]] = []
-    t0 = time.perf_counter()
 
     class Rec(Callbacks):
         def on_incumbent(self, cost, progress):
             trace.append((time.perf_counter() - t0, float(cost)))
 
     with PeakMemory() as mem:
+        t0 = time.perf_counter()
         r = solve(inst, time_limit=limit, callbacks=Rec(), **kw)
     if r.best is not None and (not trace or r.best.cost < trace[-1][1] - COST_EPS):
         trace.append((time.perf_counter() - t0, r.best.cost))
-    return r, trace, mem.mib
+    return r, trace, mem
 
 
 def run_row(row: Row, scenario, args) -> Row:
@@ -404,7 +405,8 @@ def run_row(row: Row, scenario, args) -> Row:
         b, btrace, _ = timed_solve(inst, row.time_limit, **kw)
         row.base = {"status": b.status.value, "s": b.elapsed_s, "nodes": b.nodes, "gap": b.gap,
                     "cost": b.best.cost if b.best else None, "trace": btrace}
-    r, row.trace, row.peak_mib = timed_solve(inst, row.time_limit)
+    r, row.trace, mem = timed_solve(inst, row.time_limit)
+    row.peak_mib, row.added_mib = mem.mib, mem.added_mib
     known = load_best_known().get(best_key(row.family, row.goals, row.seed, args.samples)) \
         if row.family else None
     cands = [(c, src) for c, src in (
@@ -455,7 +457,7 @@ def fmt_actions(actions) -> str:
 def main_table(rows: list[Row]) -> str:
     headers = ["instance", "goals", "nodes", "B&B s", "status", "gap", "1st inc s",
                "B&B cost", "t 1% s", "vs best", "share of exh.", "OR cost", "cost ratio", "OR s",
-               "time ratio", "OR feasible", "times MiB", "peak MiB"]
+               "time ratio", "OR feasible", "times MiB", "peak MiB", "+MiB"]
     body = []
     for r in rows:
         share = "-"
@@ -470,8 +472,9 @@ def main_table(rows: list[Row]) -> str:
             f_num(r.t_within, ".2f"), pct(r.vs_best), share,
             f_num(r.ort_cost, ".3f"), f_num(r.cost_ratio, ".4f"), f_num(ort_s, ".2f"),
             f_num(tratio, ".3f"), feas, f_num(r.times_mib, ".0f"), f_num(r.peak_mib, ".0f"),
+            f_num(r.added_mib, ".0f"),
         ])
-    return table(headers, body, right={1, 2, 3, 5, 6, 7, 8, 9, 10, 11, 12, 13, 14, 16, 17})
+    return table(headers, body, right={1, 2, 3, 5, 6, 7, 8, 9, 10, 11, 12, 13, 14, 16, 17, 18})
 
 
 def pct(x: Optional[float]) -> str:
@@ -556,12 +559,12 @@ def summary(rows: list[Row], sizes: list[int]) -> str:
         worst, name = max(mibs)
         add("sample times held by any search <= 2048 MiB (issue 10)",
             f"most {worst:.0f} MiB ({name})", worst <= 2048)
-    peaks = [(r.peak_mib, r.name) for r in rows if r.peak_mib is not None]
+    peaks = [(r.added_mib, r.peak_mib, r.name) for r in rows if r.added_mib is not None]
     if peaks:
-        worst, name = max(peaks)
+        worst, whole, name = max(peaks)
         add("peak memory of any search <= 2048 MiB (issue 10)",
-            f"most {worst:.0f} MiB ({name}; the bench's process and the search's, Pss)",
-            worst <= 2048)
+            f"most {worst:.0f} MiB ({name}: its processes' peak over what the bench's process "
+            f"held before, {whole:.0f} MiB with it)", worst <= 2048)
 
     for fam, kind in (("random", "random"), ("random wide-window", "wide")):
         rs = by_size(20, kind)
@@ -705,7 +708,8 @@ def main(argv: Optional[list[str]] = None) -> int:
           f"child's: pages shared after a fork count twice); times MiB: the most the "
           f"search's nodes held in sample times; peak MiB: the most this process and the "
           f"search's processes held at once while it ran (their Pss, a shared page once, "
-          f"sampled every 50 ms)")
+          f"sampled every 50 ms, the freed heap given back before each search); +MiB: "
+          f"that over what this process held before the search")
     return 0
 
 
