@@ -61,21 +61,20 @@ FULL_EPS = 1e-7  # s: the full-load rows are widened by this (never tighter than
 STOP_EPS = 1e-6  # s: a stop on a chain of legs counts this much less than a pick or a place
 SH_CACHE = 200_000  # states whose shares are kept (at most about 90 MiB at 8 locations)
 LEG_SUMS_BYTES = 64 * 2**20  # legs with an action's time added that LegSums keeps, per kind
-COMPACT_FROM = 256 * 2**20  # beyond this many bytes of times, open nodes keep float32 copies
+COMPACT_FROM = 256 * 2**20  # beyond this many bytes of times, open nodes keep 16-bit copies (_pack)
 _min, _max = np.minimum.reduce, np.maximum.reduce
-_F32_UP = np.float32(np.inf)
-_F32_DOWN = np.float32(-np.inf)
+QUANT_STEPS = 65535.0  # a compact copy's points from a node's least to its greatest time, less one
 
 
 class _Node:
     # t: the exact (float64) sample times, kept by the root and by expanded
     # nodes while some child of theirs is open (``pending``: children are
-    # rebuilt from them); every other node keeps only t32, its times rounded
-    # to the nearest float32, and tmin/tmax (exact), and gets t back from its
+    # rebuilt from them); every other node keeps only tq, its times rounded
+    # to 16 bits (_pack), and tmin/tmax (exact), and gets t back from its
     # ancestors' when needed (_exact_t).  settled: no longer open
     __slots__ = ("loc", "picked", "placed", "load", "t", "accrued", "parent",
                  "action", "order", "bound", "depth", "dead", "expanded", "dive",
-                 "t32", "tmin", "tmax", "pending", "settled", "in_dom")
+                 "tq", "tmin", "tmax", "pending", "settled", "in_dom")
 
     def __init__(self, loc, picked, placed, load, t, accrued, parent, action, order, bound, depth,
                  tmin=None, tmax=None):
@@ -93,7 +92,7 @@ class _Node:
         self.dead = False
         self.expanded = False
         self.dive = False
-        self.t32 = None
+        self.tq = None
         self.pending = 0
         self.settled = False
         self.in_dom = False  # an entry of a dominance list (its times are compared)
@@ -635,9 +634,8 @@ class BranchAndBound:
                 node.in_dom = True
                 return False
             # the same tests as on exact times: tmin/tmax are a necessary
-            # condition, t32 decides unless a time lies within its rounding
+            # condition, tq decides unless a time lies within its rounding
             tmin, tmax = node.tmin, node.tmax
-            br = None
             for other in lst:
                 if other.accrued <= acc and other.tmin <= tmin and other.tmax <= tmax:
                     o = other.t
@@ -645,19 +643,16 @@ class BranchAndBound:
                         if (o <= t).all():
                             return True
                     else:
-                        if br is None:
-                            br = _brackets(t)
-                        td, tu = br
-                        o = other.t32
-                        if (o > tu).any():  # some time surely later than t
+                        c, d = _unpack(other)
+                        if (c - d > t).any():  # some time surely later than t
                             continue
-                        if (o < td).all() or (exact_t(other) <= t).all():
+                        if (c + d <= t).all() or (exact_t(other) <= t).all():
                             return True
             keep = []
             acc = node.accrued
             for other in lst:
                 if acc <= other.accrued + 1e-12 and tmin <= other.tmin and tmax <= other.tmax \
-                        and self._leq(t, other, br):
+                        and self._leq(t, other):
                     other.dead = True
                     other.in_dom = False
                     release(other)
@@ -675,19 +670,19 @@ class BranchAndBound:
             heapq.heappush(open_heap, (node.bound, -node.depth, counter, node))
 
         def store(node: _Node) -> None:
-            """An open node keeps its times as float32 only (see _exact_t),
-            once the nodes hold more than compact_from bytes (before: its
-            exact times, which is faster)."""
+            """An open node keeps its times only as a 16-bit copy (_pack; see
+            _exact_t), once the nodes hold more than compact_from bytes
+            (before: its exact times, which is faster)."""
             nonlocal held, peak
             if held <= compact_from:
                 held += node.t.nbytes
                 if held > peak:
                     peak = held
                 return
-            node.t32 = node.t.astype(np.float32)
+            node.tq = _pack(node.t, node.tmin, node.tmax)
             fresh[node] = node.t  # the last expansion's children: no replay if expanded next
             node.t = None
-            held += node.t32.nbytes
+            held += node.tq.nbytes
             if held > peak:
                 peak = held
 
@@ -707,8 +702,8 @@ class BranchAndBound:
                 drop(p)  # no open child, and no dominance test needs its times
             elif p.pending == 0 and p.parent is not None and p.t is not None \
                     and held > compact_from:
-                p.t32 = p.t.astype(np.float32)
-                held += p.t32.nbytes - p.t.nbytes
+                p.tq = _pack(p.t, p.tmin, p.tmax)
+                held += p.tq.nbytes - p.t.nbytes
                 p.t = None
 
         def drop(node: _Node) -> None:
@@ -720,9 +715,9 @@ class BranchAndBound:
             if node.t is not None:
                 held -= node.t.nbytes
                 node.t = None
-            if node.t32 is not None:
-                held -= node.t32.nbytes
-                node.t32 = None
+            if node.tq is not None:
+                held -= node.tq.nbytes
+                node.tq = None
 
         def release(node: _Node) -> None:
             """A node just found dominated (dead)."""
@@ -745,8 +740,8 @@ class BranchAndBound:
             if node.t is None:
                 t = fresh.get(node)
                 node.t = t if t is not None else exact_t(node)
-                held += node.t.nbytes - node.t32.nbytes
-                node.t32 = None
+                held += node.t.nbytes - node.tq.nbytes
+                node.tq = None
                 if held > peak:
                     peak = held
             settle(node)
@@ -794,7 +789,7 @@ class BranchAndBound:
                     for e in live:  # replays now start further up (the root keeps its times)
                         p = e[3].parent
                         while p is not None and p.parent is not None and (
-                                p.t is not None or p.t32 is not None):
+                                p.t is not None or p.tq is not None):
                             drop(p)
                             p = p.parent
                     continue
@@ -1103,7 +1098,7 @@ class BranchAndBound:
         # what the open nodes (not expanded, not dominated) hold when it stops
         live = [e[3] for e in open_heap if not (e[3].dead or e[3].expanded)]
         self.stats_open = len(live)
-        self.stats_open_bytes = sum((n.t32 if n.t is None else n.t).nbytes for n in live)
+        self.stats_open_bytes = sum((n.tq if n.t is None else n.t).nbytes for n in live)
         pr = progress()
         if status == Status.OPTIMAL:
             lower = best_cost if np.isfinite(best_cost) else np.inf
@@ -1191,16 +1186,15 @@ class BranchAndBound:
             t = self._step(p.loc, t, p.picked, p.placed, p.load, p.accrued, p.order, kind, g)[4]
         return t
 
-    def _leq(self, t: np.ndarray, other: _Node, br=None) -> bool:
-        """t <= other's exact times in every sample (br: _brackets(t))."""
+    def _leq(self, t: np.ndarray, other: _Node) -> bool:
+        """t <= other's exact times in every sample."""
         o = other.t
         if o is not None:
             return bool((t <= o).all())
-        td, tu = br if br is not None else _brackets(t)
-        o = other.t32
-        if (td > o).any():  # some time of t surely later
+        c, d = _unpack(other)
+        if (t > c + d).any():  # some time of t surely later
             return False
-        return bool((tu < o).all() or (t <= self._exact_t(other)).all())
+        return bool((t <= c - d).all() or (t <= self._exact_t(other)).all())
 
 
     def _step(self, loc: int, t: np.ndarray, picked: int, placed: int, load: int,
@@ -1251,19 +1245,30 @@ class BranchAndBound:
             offer(node)
 
 
-def _brackets(t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """A float32 td <= t and a float32 tu >= t, sample by sample: the
-    neighbours of t's nearest float32 r (at most one step looser than the
-    tightest, and three numpy calls instead of seven).
+def _pack(t: np.ndarray, lo: float, hi: float) -> np.ndarray:
+    """The times t (exact least lo and greatest hi) as 16 bits a sample: each
+    one's nearest of 65,536 evenly spaced points from lo to hi (a quarter of
+    float64's bytes, half of float32's).  _unpack gives back, per sample, a
+    centre c and a half-width d with every exact time within [c - d, c + d]."""
+    step = (hi - lo) / QUANT_STEPS
+    if not step > 0.0:
+        return np.zeros(t.shape, dtype=np.uint16)
+    return np.rint((t - lo) / step).astype(np.uint16)
 
-    A stored copy o (t rounded to the nearest float32) has the exact time x
-    strictly between o's float32 neighbours, so for float32 values
-    o < td  =>  x < succ(o) <= td <= t,   o > tu  =>  x > pred(o) >= tu >= t,
-    tu < o  =>  t <= tu <= pred(o) < x,   td > o  =>  t >= td >= succ(o) > x:
-    the comparisons with the copy decide only what the exact times decide
-    (a looser bracket only sends more tests to the exact times)."""
-    r = t.astype(np.float32)
-    return np.nextafter(r, _F32_DOWN), np.nextafter(r, _F32_UP)
+
+def _unpack(node: _Node) -> tuple[np.ndarray, float]:
+    """(c, d) of a node's 16-bit copy (see _pack): its exact time x in each
+    sample has |x - c| <= d.  The rounding to the nearest point errs by at
+    most half a step; d adds a margin far above the floating-point error of
+    packing and unpacking (a few units in the last place of the times), so
+    that the comparisons with c - d and c + d decide only what the exact
+    times decide (a looser d only sends more tests to the exact times)."""
+    lo, hi = node.tmin, node.tmax
+    step = (hi - lo) / QUANT_STEPS
+    d = 0.5 * step * (1.0 + 1e-9) + 1e-9 * (abs(lo) + abs(hi) + 1.0)
+    if not step > 0.0:
+        return np.full(node.tq.shape, lo), d
+    return lo + node.tq * step, d
 
 
 def _node_cap(stop: Optional[StoppingCriterion]) -> float:

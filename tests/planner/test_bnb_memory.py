@@ -13,7 +13,7 @@ from planner.plan import Instance
 from planner.presets import load_preset, random_scenario
 from planner.samples import build_world
 from planner.search import Status, solve
-from planner.search.bnb import COMPACT_FROM, BranchAndBound, _Node, greedy_plan
+from planner.search.bnb import COMPACT_FROM, BranchAndBound, _Node, _pack, _unpack, greedy_plan
 from planner.search.stop import MaxNodes
 
 # (family, goals, seed, N, node limit, nodes, dominated, pruned, status, cost,
@@ -58,7 +58,7 @@ def _plan(actions) -> str:
 
 
 @pytest.mark.parametrize("compact_from", [0, 2**20, COMPACT_FROM],
-                         ids=["float32-copies", "mixed", "float64"])
+                         ids=["16-bit-copies", "mixed", "float64"])
 @pytest.mark.parametrize("case", RECORDED, ids=[f"{c[0]}-{c[1]}-{c[2]}" for c in RECORDED])
 def test_nodes_costs_and_plans_are_the_recorded_ones(case, compact_from):
     kind, n, seed, N, limit, nodes, dominated, pruned, status, cost, lower, plan = case
@@ -76,7 +76,7 @@ def test_nodes_costs_and_plans_are_the_recorded_ones(case, compact_from):
 
 
 @pytest.mark.parametrize("case", RECORDED[::2], ids=[f"{c[0]}-{c[1]}-{c[2]}" for c in RECORDED[::2]])
-def test_float32_copies_change_nothing_with_todays_bounds(case):
+def test_compact_copies_change_nothing_with_todays_bounds(case):
     # with the shared-location shares and the DP table built at once
     kind, n, seed, N, limit = case[:5]
     inst = _instance(kind, n, seed, N)
@@ -90,7 +90,7 @@ def test_float32_copies_change_nothing_with_todays_bounds(case):
     assert out[0] == out[1]
 
 
-def test_open_nodes_hold_float32_times_only():
+def test_open_nodes_hold_16_bit_times_only():
     inst = _instance("wide", 10, 1, 300)
     fast = BranchAndBound(inst)  # below COMPACT_FROM: float64, as before
     fast.solve(stop=MaxNodes(2000), incumbent_actions=greedy_plan(inst))
@@ -98,8 +98,8 @@ def test_open_nodes_hold_float32_times_only():
     bnb = BranchAndBound(inst, compact_from=0)
     r = bnb.solve(stop=MaxNodes(2000), incumbent_actions=greedy_plan(inst))
     assert bnb.stats_open == fast.stats_open > 100
-    # before: N float64 (8 N bytes) per open node; now N float32
-    assert bnb.stats_open_bytes == bnb.stats_open * 4 * inst.n_samples
+    # before: N float64 (8 N bytes) per open node, then N float32; now 16 bits a sample
+    assert bnb.stats_open_bytes == bnb.stats_open * 2 * inst.n_samples
     assert 0 < r.peak_time_bytes < 8 * inst.n_samples * (r.nodes + bnb.stats_open)
 
 
@@ -111,18 +111,31 @@ def _open_child(bnb, inst):
     st = bnb._step(root.loc, t0, 0, 0, 0, 0.0, (), 0, g)
     child = _Node(*st[:6], root, st[6], st[7], 0.0, 1)
     exact = child.t
-    child.t32, child.t = exact.astype(np.float32), None
+    child.tq, child.t = _pack(exact, child.tmin, child.tmax), None
     return child, exact
 
 
-def test_dominance_on_float32_copies_decides_as_on_exact_times():
+def test_compact_copies_bracket_the_exact_times():
+    rng = np.random.default_rng(3)
+    for lo, span in ((0.0, 1e-3), (120.0, 0.0), (3600.0, 2400.0), (1e6, 5.0)):
+        t = lo + span * rng.random(1000)
+        t[0], t[-1] = lo, lo + span
+        node = _Node(0, 0, 0, 0, t, 0.0, None, None, (), 0.0, 0)
+        node.tq = _pack(t, node.tmin, node.tmax)
+        assert node.tq.dtype == np.uint16 and node.tq.nbytes == 2 * t.size
+        c, d = _unpack(node)
+        assert np.all(c - d <= t) and np.all(t <= c + d)  # every exact time within
+        assert d <= span * 1e-4 + 1e-8 * (2 * lo + span + 1.0)  # and the bracket narrow
+
+
+def test_dominance_on_compact_copies_decides_as_on_exact_times():
     inst = _instance("random", 6, 0, 200)
     bnb = BranchAndBound(inst)
     child, exact = _open_child(bnb, inst)
     assert np.array_equal(bnb._exact_t(child), exact)  # bit for bit
-    assert not np.array_equal(child.t32.astype(float), exact)  # the copy is inexact
+    assert not np.array_equal(_unpack(child)[0], exact)  # the copy is inexact
     up, down = np.nextafter(exact, np.inf), np.nextafter(exact, -np.inf)
-    assert bnb._leq(exact, child)  # a tie within the float32 rounding: exact answer
+    assert bnb._leq(exact, child)  # a tie within the copy's rounding: exact answer
     assert bnb._leq(down, child)
     assert not bnb._leq(up, child)
     one_later = down.copy()
@@ -144,11 +157,12 @@ def test_shedding_at_the_memory_limit_keeps_the_answer_honest(kind, n, seed, N):
     opt = full.best.cost
     slack = 2 * inst.n_goals * N * 8
     proven = []
-    for share in (0.6, 0.2, 0.05):
+    for share in (0.6, 0.3, 0.1, 0.05):
         limit = int(share * full.peak_time_bytes)
         bnb = BranchAndBound(inst, max_open_bytes=limit, compact_from=limit // 2)
         r = bnb.solve(incumbent_actions=greedy_plan(inst))
-        assert bnb.stats_shed > 0
+        # 60 % of the float64 search's bytes hold it in 16-bit copies; from 30 % it sheds
+        assert (bnb.stats_shed > 0) == (share <= 0.3)
         assert r.peak_time_bytes <= limit + slack
         assert r.best is not None and r.best.feasible
         assert r.lower_bound <= opt + 1e-9 * opt and opt <= r.best.cost + 1e-9 * opt
@@ -157,7 +171,7 @@ def test_shedding_at_the_memory_limit_keeps_the_answer_honest(kind, n, seed, N):
             proven.append(share)
         else:
             assert r.status == Status.FEASIBLE and r.stopped_by == "memory" and r.gap > 0
-    assert 0.6 in proven  # 60 % of the bytes: still proven (shedding, not stopping)
+    assert 0.6 in proven  # 60 % of the bytes: still proven (compact copies, no shedding)
 
 
 def test_memory_guard_stops_when_shedding_cannot_help():
