@@ -566,6 +566,7 @@ class BranchAndBound:
         exact_t = self._exact_t
         shed_lb = np.inf  # least bound of the open nodes shed at the memory limit
         lb_seen = -np.inf
+        band_seen = False  # a report said "band" (the phase stays so)
         expanding = np.inf
         finished = False
         self.stats_shed = 0
@@ -581,7 +582,7 @@ class BranchAndBound:
             return best_cost - 1e-9
 
         def progress() -> Progress:
-            nonlocal lb_seen  # expanding, finished: read only
+            nonlocal lb_seen, band_seen  # expanding, finished: read only
             theirs = partner is not None and not partner.child
             if open_heap or not finished:
                 # the least bound of what is open (the node being expanded is
@@ -598,8 +599,13 @@ class BranchAndBound:
             lb_seen = max(lb_seen, lb)
             lb = min(lb_seen, best_cost)
             # the optimum is proven and the search goes on only for the band
-            band_phase = bandrec is not None and open_heap and np.isfinite(best_cost) \
-                and lb >= best_cost - 1e-9 * max(1.0, abs(best_cost))
+            # (and once it has, until the end: also while the parent waits
+            # for its partner's half with its own list empty, and in the
+            # last report)
+            band_phase = band_seen or bool(
+                bandrec is not None and open_heap and np.isfinite(best_cost)
+                and lb >= best_cost - 1e-9 * max(1.0, abs(best_cost)))
+            band_seen = band_phase
             return Progress(nodes=nodes + (partner.nodes if theirs else 0),
                             elapsed_s=clock.elapsed(),
                             incumbent=None if not np.isfinite(best_cost) else float(best_cost),

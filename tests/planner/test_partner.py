@@ -274,3 +274,23 @@ def test_at_its_share_of_the_memory_the_search_goes_on_in_one_process(forks):
     assert res.status == Status.OPTIMAL and res.stopped_by is None
     assert res.best.cost == pytest.approx(ref.best.cost, rel=1e-12)
     assert res.peak_time_bytes <= limit * 1.05
+
+
+@pytest.mark.parametrize("split", [None, at_once], ids=["alone", "split"])
+def test_the_band_phase_once_reached_is_reported_to_the_end(split, forks, monkeypatch):
+    # once the optimum is proven and the search only fills the band, every
+    # later report says so, also while the parent waits for its partner's
+    # half and in the last report (before: "search" again, which a person
+    # watching the job saw as the search starting over)
+    monkeypatch.setattr(bnb, "REPORT_EVERY_S", 0.0)
+    inst = wide(8, 0)
+    div = inst.scenario.diversity
+    rec = Record()
+    res = BranchAndBound(inst).solve(incumbent_actions=greedy_plan(inst), split=split,
+                                     collect_band=True, band=div.band,
+                                     band_limit=div.band_limit, callbacks=rec)
+    assert res.status == Status.OPTIMAL and len(res.band) > 1
+    phases = [p.phase for p in rec.progress]
+    assert phases[0] == "search" and "band" in phases
+    first = phases.index("band")
+    assert set(phases[first:]) == {"band"}, phases[first:]
