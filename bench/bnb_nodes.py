@@ -58,7 +58,10 @@ class PeakMemory:
     /proc/PID/smaps_rollup: a page they share after a fork counts once,
     split among them), sampled by a thread every ``interval`` seconds (a
     peak shorter than that may be missed; reading takes about half a
-    millisecond a GiB).  ``mib``: the peak in MiB (None: /proc not readable)."""
+    millisecond a GiB).  Entering it first gives the heap the process freed
+    back to the system (``trim_heap``), so that an earlier search's garbage
+    does not count.  ``mib``: the peak in MiB (None: /proc not readable);
+    ``added_mib``: the peak over what the process held when entered."""
 
     def __init__(self, interval: float = 0.05):
         self.interval = interval

@@ -334,11 +334,8 @@ class _Beside:
     def split(self, elapsed: float) -> Optional[list]:
         """The branch and bound's ``split``: the second core is its
         partner's from ``SPLIT_AFTER_S`` on, once the local search is over
-        (it stagnated, or could not start).  Ended after 1 s without gain,
-        the local search lost plans it would have found (bench/search.py:
-        wide-12-0 within 1 % of its optimum at 7.2 s against 2.9 s); after
-        twice the interlude's rounds without gain rather than 4 times, the
-        proofs of wide 12 and 15 came sooner (docs/model.md, section 6)."""
+        (it stagnated, or could not start); docs/model.md, section 6, says
+        what ending it sooner or later measured."""
         if elapsed < SPLIT_AFTER_S:
             return None
         h = self.helper

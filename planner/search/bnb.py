@@ -995,9 +995,7 @@ class BranchAndBound:
                 if splitting and interlude is None and partner is None and nodes >= next_check:
                     plans = split(el)
                     if plans is not None:
-                        splitting = False
-                        if fork(plans) is False:
-                            splitting = True
+                        splitting = not fork(plans)  # (fewer than two open: asked again)
                     if stop is None:
                         next_check = nodes + STOP_EVERY
                 if stop is not None and (nodes >= next_check or nodes >= node_cap or idle):
