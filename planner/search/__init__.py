@@ -278,7 +278,7 @@ def _interlude(inst: Instance, greedy, time_limit, stop, cb, clock, helper: bool
 
 
 LOCAL_BESIDE_AFTER_S = 0.25  # the local search beside the branch and bound starts after this
-LOCAL_BESIDE_STAGNATION = 2  # it stops after this many times the interlude's rounds without gain
+LOCAL_BESIDE_STAGNATION = 1  # it stops after this many times the interlude's rounds without gain
 SPLIT_AFTER_S = 0.5  # the branch and bound forks its partner (see bnb.solve's split) from this
 
 
