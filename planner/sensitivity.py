@@ -231,8 +231,8 @@ def run_tasks(inst: Instance, tasks: Sequence[tuple], *, workers: Optional[int] 
 
     ``stop`` ends every re-solve, here and in the pool (a cancelled task
     returns its best plan so far, which its seeds guarantee); progress goes
-    to ``callbacks`` at least twice a second, with the phase of the task and
-    the count done."""
+    to ``callbacks`` at least twice a second, with the phase of the task, the
+    count done and the scenario's own plan and bound (``base``'s)."""
     if not tasks:
         return []
     clock = clock or Clock()
@@ -253,11 +253,12 @@ def run_tasks(inst: Instance, tasks: Sequence[tuple], *, workers: Optional[int] 
     def phase(i: int) -> str:
         return PHASES.get(tasks[i][0], tasks[i][0])
 
-    # between re-solves, the numbers shown are those of the scenario's own
-    # solve (``base``): its nodes, its plan's cost and its bound
+    # the plan and bound shown are those of the scenario's own solve
+    # (``base``), where the job stands, and between re-solves its nodes too
     base_best = base.best.cost if base is not None and base.best is not None else None
     base_nodes = base.nodes if base is not None else 0
     base_bound = base.lower_bound if base is not None and base.best is not None else 0.0
+    standing = None if base is None else (base_best, base_bound)
 
     def report(i: int) -> None:
         if callbacks is None:
@@ -269,8 +270,9 @@ def run_tasks(inst: Instance, tasks: Sequence[tuple], *, workers: Optional[int] 
                                              tasks_total=len(tasks)).relabel(pr))
 
     def here(i: int) -> None:
-        cb = PhaseCallbacks(callbacks, phase(i), clock=clock, tasks_done=done(),
-                            tasks_total=len(tasks)) if callbacks is not None else None
+        cb = None if callbacks is None else PhaseCallbacks(
+            callbacks, phase(i), clock=clock, tasks_done=done(), tasks_total=len(tasks),
+            standing=standing)
         results[i] = _run(tasks[i], inst, time_limit, stop, cb)
         mine[0] += 1
         report(i)

@@ -123,20 +123,28 @@ class FunctionCallbacks(Callbacks):
 
 class PhaseCallbacks(Callbacks):
     """Forwards an inner solve's progress under a phase name, with the task
-    counts and the elapsed time of the whole job (``clock``)."""
+    counts and the elapsed time of the whole job (``clock``).  ``standing``
+    (incumbent, lower bound), if given, replaces the inner solve's: a
+    review's re-solves report the scenario's own plan and bound, where the
+    job stands (a relaxed deadline's cheaper plan is not the revision's),
+    with their own node counts."""
 
     def __init__(self, inner: Optional[Callbacks], phase: str, *, clock: Optional["Clock"] = None,
-                 tasks_done: int = 0, tasks_total: int = 0):
+                 tasks_done: int = 0, tasks_total: int = 0,
+                 standing: Optional[tuple[Optional[float], float]] = None):
         self.inner = inner
         self.phase = phase
         self.clock = clock
         self.tasks_done = tasks_done
         self.tasks_total = tasks_total
+        self.standing = standing
 
     def relabel(self, progress: Progress) -> Progress:
+        kw = {} if self.standing is None else dict(
+            incumbent=self.standing[0], lower_bound=self.standing[1])
         return replace(progress, phase=self.phase, tasks_done=self.tasks_done,
                        tasks_total=self.tasks_total,
-                       elapsed_s=self.clock.elapsed() if self.clock else progress.elapsed_s)
+                       elapsed_s=self.clock.elapsed() if self.clock else progress.elapsed_s, **kw)
 
     def on_progress(self, progress: Progress) -> None:
         if self.inner is not None:

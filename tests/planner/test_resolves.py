@@ -16,7 +16,7 @@ from planner.plan import Instance, evaluate, wilson_interval
 from planner.presets import load_preset, random_scenario
 from planner.refine import HumanInput, apply_inputs
 from planner.review import review
-from planner.search import Cancelled, FunctionCallbacks, Status, solve
+from planner.search import Cancelled, FunctionCallbacks, Status, bnb, solve
 from planner.sensitivity import _POOL, relax_tasks, require_tasks, run_tasks, sensitivity
 
 
@@ -129,6 +129,25 @@ def test_progress_during_a_review_names_the_resolve_phases(workers):
     assert last.incumbent == pytest.approx(base.best.cost)
     assert last.lower_bound == pytest.approx(base.lower_bound) and last.nodes > 0
     assert all(b.elapsed_s >= a.elapsed_s - 1e-9 for a, b in zip(seen, seen[1:]))
+
+
+@pytest.mark.parametrize("workers", [1, 2])
+def test_the_resolves_report_the_revisions_plan_and_bound_not_their_own(workers, monkeypatch):
+    """During the re-solves the job stands at the scenario's own plan: a
+    relaxed deadline's cheaper plan or a required goal's dearer one, shown
+    as "best plan so far" with its gap, would read as the revision's (the
+    page showed 273.5 and a gap of 56 % after 322.6 was proven)."""
+    monkeypatch.setattr(bnb, "REPORT_EVERY_S", 0.0)  # a report at every expansion
+    inst = Instance.build(load_preset("case-mixed"))
+    base = solve(inst)
+    seen = []
+    review(inst, workers=workers, callbacks=FunctionCallbacks(seen.append))
+    resolves = [p for p in seen if p.phase in ("sensitivity", "counterfactuals")]
+    assert {p.phase for p in resolves} == {"sensitivity", "counterfactuals"}
+    assert len({p.nodes for p in resolves}) > 2  # the re-solves' own node counts
+    for p in resolves:
+        assert p.incumbent == pytest.approx(base.best.cost)
+        assert p.lower_bound == pytest.approx(base.lower_bound) and p.gap == pytest.approx(0.0)
 
 
 def test_each_single_input_suggested_makes_the_problem_feasible():
