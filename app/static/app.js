@@ -23,6 +23,11 @@
     set("tasks", p.tasks_total ? p.tasks_done + " of " + p.tasks_total : "–");
     box.setAttribute("data-status", job.status);
     box.setAttribute("data-phase", p.phase || "");
+    // the revision's row in the table below says the same (queued, then running)
+    document.querySelectorAll('[data-job-badge="' + job.id + '"]').forEach(function (el) {
+      el.textContent = job.status;
+      el.className = "badge st-" + job.status;
+    });
     var bar = box.querySelector('[data-field="bar"]');
     if (!bar) { return; }
     if (p.tasks_total) { bar.value = p.tasks_done / p.tasks_total; }          // re-solves

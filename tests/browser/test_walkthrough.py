@@ -185,6 +185,8 @@ def test_live_progress_then_the_review(live, page, shot, mode):
     expect(box).to_be_visible()
     # the box follows the job (running, a phase, nodes) without a reload ...
     expect(box).to_have_attribute("data-status", "running", timeout=WAIT_MS)
+    # ... and so does the revision's row below it (it was rendered queued)
+    expect(page.locator("[data-testid=revision-row] [data-job-badge]")).to_have_text("running")
     expect(box.locator('[data-field="phase"]')).not_to_have_text(
         re.compile("waiting for a worker"), timeout=WAIT_MS)
     shot(page, "progress")
