@@ -34,7 +34,6 @@ import resource
 import subprocess
 import sys
 import tempfile
-import threading
 from pathlib import Path
 from typing import Optional
 
@@ -56,19 +55,22 @@ class PeakMemory:
     partner and local-search helpers) held at once while it was entered:
     the sum of their proportional set sizes (Linux ``Pss`` of
     /proc/PID/smaps_rollup: a page they share after a fork counts once,
-    split among them), sampled by a thread every ``interval`` seconds (a
-    peak shorter than that may be missed; reading takes about half a
-    millisecond a GiB).  Entering it first gives the heap the process freed
-    back to the system (``trim_heap``), so that an earlier search's garbage
-    does not count.  ``mib``: the peak in MiB (None: /proc not readable);
-    ``added_mib``: the peak over what the process held when entered."""
+    split among them), sampled every ``interval`` seconds (a peak shorter
+    than that may be missed; reading takes about half a millisecond a GiB)
+    by a process of its own (``python -c``, not a fork, so that it shares
+    no pages; left out of the sum): a thread of the measured process slowed
+    the search it measured, wide-20-1 within 1 % at 5.53-5.62 s against
+    4.99-5.13 s without it.  Entering it first gives the heap the process
+    freed back to the system (``trim_heap``), so that an earlier search's
+    garbage does not count.  ``mib``: the peak in MiB (None: /proc not
+    readable); ``added_mib``: the peak over what the process held when
+    entered."""
 
     def __init__(self, interval: float = 0.05):
         self.interval = interval
         self.peak_kib: Optional[int] = None
         self.before_kib: Optional[int] = None  # when entered (after trim_heap)
-        self._stop = threading.Event()
-        self._thread: Optional[threading.Thread] = None
+        self._sampler: Optional[subprocess.Popen] = None
 
     @staticmethod
     def _tree(pid: int) -> list[int]:
@@ -85,10 +87,13 @@ class PeakMemory:
         return out
 
     @classmethod
-    def sample_kib(cls) -> Optional[int]:
-        """The summed Pss of this process and its descendants now, KiB."""
+    def sample_kib(cls, pid: Optional[int] = None, leave_out: int = -1) -> Optional[int]:
+        """The summed Pss of process ``pid`` (this one) and its descendants
+        now, but ``leave_out`` (the sampler), KiB."""
         total, seen = 0, False
-        for p in cls._tree(os.getpid()):
+        for p in cls._tree(os.getpid() if pid is None else pid):
+            if p == leave_out:
+                continue
             try:
                 with open(f"/proc/{p}/smaps_rollup") as f:
                     for line in f:
@@ -100,28 +105,44 @@ class PeakMemory:
                 pass
         return total if seen else None
 
-    def _note(self) -> None:
-        k = self.sample_kib()
+    @classmethod
+    def serve(cls, pid: int, interval: float) -> None:
+        """The sampler's loop: the peak of ``pid``'s tree (without this
+        process) until its standard input closes, then the peak on its
+        standard output (KiB, or nothing)."""
+        import select
+
+        me, peak = os.getpid(), None
+        while True:
+            k = cls.sample_kib(pid, me)
+            if k is not None and (peak is None or k > peak):
+                peak = k
+            if select.select([sys.stdin], [], [], interval)[0]:
+                break  # closed (or written to): the last sample was taken
+        print("" if peak is None else peak, flush=True)
+
+    def _note(self, k: Optional[int]) -> None:
         if k is not None and (self.peak_kib is None or k > self.peak_kib):
             self.peak_kib = k
-
-    def _run(self) -> None:
-        while not self._stop.wait(self.interval):
-            self._note()
 
     def __enter__(self) -> "PeakMemory":
         trim_heap()
         self.before_kib = self.sample_kib()
-        self._note()
-        self._thread = threading.Thread(target=self._run, name="peak-memory", daemon=True)
-        self._thread.start()
+        self._note(self.before_kib)
+        here = os.path.dirname(os.path.abspath(__file__))
+        code = (f"import sys; sys.path.insert(0, {here!r}); import bnb_nodes; "
+                f"bnb_nodes.PeakMemory.serve({os.getpid()}, {self.interval!r})")
+        self._sampler = subprocess.Popen([sys.executable, "-c", code], stdin=subprocess.PIPE,
+                                         stdout=subprocess.PIPE, text=True)
         return self
 
     def __exit__(self, *exc) -> None:
-        self._stop.set()
-        if self._thread is not None:
-            self._thread.join()
-        self._note()
+        sp, self._sampler = self._sampler, None
+        if sp is not None:
+            self._note(self.sample_kib(leave_out=sp.pid))
+            out, _ = sp.communicate()  # closes its input: it samples once more and answers
+            if out.strip():
+                self._note(int(out))
 
     @property
     def mib(self) -> Optional[float]:
