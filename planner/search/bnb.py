@@ -574,6 +574,8 @@ class BranchAndBound:
         partner = None  # the forked partner (see split), in both processes
         at_fork = (0, 0, 0, 0)  # (child) nodes, dominated, pruned, shed when it was forked
         pair_peak = 0  # the most bytes of times the parent and its partner held at once (about)
+        inherited = 0  # (child) bytes held at the fork: shared with the parent, counted there
+        before_split = 0  # (parent) its peak until the fork; peak is then that of the split on
         max_open_bytes = self.max_open_bytes
 
         def threshold() -> float:
@@ -929,6 +931,7 @@ class BranchAndBound:
         def fork(plans: Sequence) -> bool:
             """Split the open list with a forked partner (False: no split)."""
             nonlocal partner, open_heap, diving, cb, stop, beside, at_fork, max_open_bytes
+            nonlocal peak, inherited, before_split
             for seed in plans:
                 self._seed(seed, offer)
             live = sorted(e for e in open_heap if not (e[3].dead or e[3].expanded))
@@ -947,9 +950,15 @@ class BranchAndBound:
                 open_heap = live[1::2]
                 cb, stop, beside = Callbacks(), None, None  # the parent's to run
                 at_fork = (nodes, self.stats_dominated, self.stats_pruned, self.stats_shed)
+                # its peak is what it adds to the pages it shares with the
+                # parent (the parent's own peak counts those)
+                inherited = peak = held
             else:
                 open_heap, partner.theirs = live[0::2], live[1::2]
                 partner.lower_bound = partner.theirs[0][0]
+                # the pair's peak is (about) the sum of the two peaks while
+                # both run: the parent's from the fork on
+                before_split, peak = peak, held
             heapq.heapify(open_heap)
             return True
 
@@ -1074,7 +1083,7 @@ class BranchAndBound:
         if partner is not None and partner.child:
             try:
                 final = self._partner_final(at_fork, nodes, open_heap, shed_lb, stopped_by,
-                                            best_node, bandrec, peak)
+                                            best_node, bandrec, peak - inherited)
             except BaseException:
                 os._exit(1)
             partner.finish(final)  # (never returns)
@@ -1139,7 +1148,7 @@ class BranchAndBound:
             band=band_evals, first_incumbent_s=first_inc_s, stopped_by=stopped_by,
             band_complete=band_complete,
             dominated=self.stats_dominated, pruned=self.stats_pruned,
-            peak_time_bytes=max(peak, pair_peak),
+            peak_time_bytes=max(peak, pair_peak, before_split),
         )
 
     def _partner_final(self, at_fork, nodes, open_heap, shed_lb, stopped_by, best_node,

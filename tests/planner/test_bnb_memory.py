@@ -12,6 +12,7 @@ import pytest
 from planner.plan import Instance
 from planner.presets import load_preset, random_scenario
 from planner.samples import build_world
+from planner import search
 from planner.search import Status, solve
 from planner.search.bnb import COMPACT_FROM, BranchAndBound, _Node, _pack, _unpack, greedy_plan
 from planner.search.stop import MaxNodes
@@ -182,10 +183,23 @@ def test_memory_guard_stops_when_shedding_cannot_help():
     assert r.best is not None and r.best.feasible and r.gap is not None
 
 
-def test_solve_takes_the_memory_limit():
+@pytest.mark.parametrize("fork_at", [None, 20], ids=["default", "partner-late"])
+def test_solve_takes_the_memory_limit(fork_at, monkeypatch):
     inst = _instance("wide", 8, 0, 200)
     free = solve(inst, local_search=False)
     assert free.peak_time_bytes > 2**20
+    if fork_at is not None:
+        # the partner forked at the 20th look (320 expansions, as a loaded
+        # machine may reach its 0.5 s), holding more than its half of the
+        # limit: the split ends at once, and the bytes the two shared count
+        # once in the peak (they counted twice: 2,112,000)
+        looks = [0]
+
+        def late(elapsed: float):
+            looks[0] += 1
+            return [] if looks[0] >= fork_at else None
+
+        monkeypatch.setattr(search, "_split_after", late)
     r = solve(inst, max_open_bytes=2**20, local_search=False)
     assert r.peak_time_bytes <= 2**20 + 2 * inst.n_goals * 200 * 8
     assert r.best is not None and r.best.feasible
