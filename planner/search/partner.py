@@ -108,12 +108,15 @@ class Partner:
             self.lost = True
 
     def receive(self, wait: float = 0.0) -> list[tuple]:
-        """The messages that came (waiting up to ``wait`` s for the first)."""
+        """The messages that came (waiting up to ``wait`` s for the first).
+        Once the other is taken for lost, what it sent before is still read
+        (without waiting): a send fails when the child has ended, and its
+        last word may be in the pipe, unread."""
         out: list[tuple] = []
-        if self.lost:
+        if self.conn.closed:
             return out
         try:
-            if self.conn.poll(wait):
+            if self.conn.poll(0.0 if self.lost else wait):
                 while True:
                     msg = self.conn.recv()
                     out.append(msg)
@@ -149,6 +152,8 @@ class Partner:
             clock = Clock()
             while self.final is None and not self.lost and clock.elapsed() < wait:
                 self.receive(0.05)
+        if self.final is None and self.lost:
+            self.receive()  # its last word, if it came before the pipe broke
         if self.final is None:
             try:
                 os.kill(self.other, signal.SIGKILL)

@@ -294,3 +294,21 @@ def test_the_band_phase_once_reached_is_reported_to_the_end(split, forks, monkey
     assert phases[0] == "search" and "band" in phases
     first = phases.index("band")
     assert set(phases[first:]) == {"band"}, phases[first:]
+
+
+def test_the_childs_last_word_is_read_after_a_send_to_it_failed():
+    """The child sent its last word and ended; the parent, not having read
+    it yet, sends it a new best cost, which fails (the pipe is closed).  Its
+    last word must still be read: taken for lost, its half was searched
+    again and its nodes left out of the count (seen in CI: progress went
+    3,928 then 3,576 nodes)."""
+    p = Partner.fork()
+    if p.child:
+        p.finish({"nodes": 7, "lower_bound": 1.5, "plans": []})  # never returns
+    os.waitpid(p.other, 0)  # it has ended, its last word in the pipe
+    for _ in range(3):
+        p.send(("inc", 1.0))
+    assert p.lost  # the send failed
+    p.receive()
+    assert p.final is not None and p.final["nodes"] == 7 and p.nodes == 7
+    p.close(0.0)
