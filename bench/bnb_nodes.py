@@ -118,7 +118,7 @@ class PeakMemory:
             if k is not None and (peak is None or k > peak):
                 peak = k
             if select.select([sys.stdin], [], [], interval)[0]:
-                break  # closed (or written to): the last sample was taken
+                break  # closed (or written to): the caller samples the end itself
         print("" if peak is None else peak, flush=True)
 
     def _note(self, k: Optional[int]) -> None:
@@ -139,8 +139,8 @@ class PeakMemory:
     def __exit__(self, *exc) -> None:
         sp, self._sampler = self._sampler, None
         if sp is not None:
-            self._note(self.sample_kib(leave_out=sp.pid))
-            out, _ = sp.communicate()  # closes its input: it samples once more and answers
+            self._note(self.sample_kib(leave_out=sp.pid))  # the end (its last sample may be older)
+            out, _ = sp.communicate()  # closes its input: it answers with its peak
             if out.strip():
                 self._note(int(out))
 
