@@ -34,6 +34,7 @@ import resource
 import subprocess
 import sys
 import tempfile
+import time
 from pathlib import Path
 from typing import Optional
 
@@ -55,16 +56,27 @@ class PeakMemory:
     partner and local-search helpers) held at once while it was entered:
     the sum of their proportional set sizes (Linux ``Pss`` of
     /proc/PID/smaps_rollup: a page they share after a fork counts once,
-    split among them), sampled every ``interval`` seconds (a peak shorter
-    than that may be missed; reading takes about half a millisecond a GiB)
-    by a process of its own (``python -c``, not a fork, so that it shares
-    no pages; left out of the sum): a thread of the measured process slowed
-    the search it measured, wide-20-1 within 1 % at 5.53-5.62 s against
-    4.99-5.13 s without it.  Entering it first gives the heap the process
+    split among them), sampled by a process of its own (``python -c``, not
+    a fork, so that it shares no pages; left out of the sum): a thread of
+    the measured process slowed the search it measured, wide-20-1 within
+    1 % at 5.53-5.62 s against 4.99-5.13 s without it.  The kernel walks
+    every mapped page for it: a sample of wide-20-1's processes took
+    4-23 ms of CPU (about 15 ms a GiB), so sampling every 50 ms took
+    20-30 % of a core from the search measured (a full run of
+    bench/search.py: 21-23 % while wide-20-1's two local searches ran on
+    the two cores, 27-30 % late in the wide-20 rows).  So a sample waits at
+    least ``interval`` s and at least ``1 / DUTY - 1`` times the CPU the
+    last one took (the sampler takes at most ``DUTY`` of a core: 0.5 s
+    apart at 10 ms a sample, 1.1 s at 23 ms); a peak shorter than that
+    may be missed, or read low by what the search added since (its memory
+    grows up to about 100 MiB/s as the branch and bound starts on 20
+    goals, about 15 MiB/s later).  Entering it first gives the heap the process
     freed back to the system (``trim_heap``), so that an earlier search's
     garbage does not count.  ``mib``: the peak in MiB (None: /proc not
     readable); ``added_mib``: the peak over what the process held when
     entered."""
+
+    DUTY = 0.02  # the most of a core the sampler takes
 
     def __init__(self, interval: float = 0.05):
         self.interval = interval
@@ -114,10 +126,13 @@ class PeakMemory:
 
         me, peak = os.getpid(), None
         while True:
+            cpu = time.process_time()
             k = cls.sample_kib(pid, me)
+            took = time.process_time() - cpu  # the kernel's page walk counts here
             if k is not None and (peak is None or k > peak):
                 peak = k
-            if select.select([sys.stdin], [], [], interval)[0]:
+            wait = max(interval, took * (1.0 / cls.DUTY - 1.0))
+            if select.select([sys.stdin], [], [], wait)[0]:
                 break  # closed (or written to): the caller samples the end itself
         print("" if peak is None else peak, flush=True)
 

@@ -708,7 +708,7 @@ def main(argv: Optional[list[str]] = None) -> int:
           f"child's: pages shared after a fork count twice); times MiB: the most the "
           f"search's nodes held in sample times; peak MiB: the most this process and the "
           f"search's processes held at once while it ran (their Pss, a shared page once, "
-          f"sampled every 50 ms, the freed heap given back before each search); +MiB: "
+          f"sampled at most 2 % of a core, at least 50 ms apart, the freed heap given back before each search); +MiB: "
           f"that over what this process held before the search")
     return 0
 
