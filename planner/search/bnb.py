@@ -63,6 +63,11 @@ SH_CACHE = 200_000  # states whose shares are kept (at most about 90 MiB at 8 lo
 LEG_SUMS_BYTES = 64 * 2**20  # legs with an action's time added that LegSums keeps, per kind
 COMPACT_FROM = 256 * 2**20  # beyond this many bytes of times, open nodes keep 16-bit copies (_pack)
 _min, _max = np.minimum.reduce, np.maximum.reduce
+try:  # np.count_nonzero(a) without its Python wrapper (the same C function; the
+    # bound and the local search call it for every goal of every candidate)
+    from numpy._core.multiarray import count_nonzero as _count_nonzero
+except ImportError:  # pragma: no cover - another numpy layout
+    _count_nonzero = np.count_nonzero
 QUANT_STEPS = 65535.0  # a compact copy's points from a node's least to its greatest time, less one
 
 
@@ -423,7 +428,7 @@ class BranchAndBound:
             elif tmin > hi:
                 p = 0.0
             else:
-                p = np.count_nonzero(t <= row) * inv_n
+                p = _count_nonzero(t <= row) * inv_n
             if carried:
                 if p < ms[g]:
                     return None
@@ -974,6 +979,11 @@ class BranchAndBound:
                     if partner.child and (partner.lost or partner.stop_asked):
                         stopped_by = "limit"
                         break
+                    if partner.lost and partner.final is None:
+                        # a send failed while the messages read were handled
+                        # (the child had ended): its last word may have come
+                        # since, and then its half is done, not lost
+                        partner.receive()
                     fin = partner.final
                     if (partner.lost and fin is None) or (
                             fin is not None and fin["stopped_by"] == "memory"):
@@ -1229,7 +1239,7 @@ class BranchAndBound:
         x = self.leg_places.get((loc, d))
         tn = t + (x if x is not None else self.legs.place(loc, d))
         np.maximum(tn, inst.t_min[g], out=tn)
-        P = np.count_nonzero(tn <= inst.t_max[g]) / self.N
+        P = _count_nonzero(tn <= inst.t_max[g]) / self.N
         if P < self.ms[g]:
             return None
         return (d, picked, placed | (1 << g), load - 1, tn,

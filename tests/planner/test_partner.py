@@ -312,3 +312,72 @@ def test_the_childs_last_word_is_read_after_a_send_to_it_failed():
     p.receive()
     assert p.final is not None and p.final["nodes"] == 7 and p.nodes == 7
     p.close(0.0)
+
+
+def _ended(pid: int, within: float = 10.0) -> None:
+    """Wait until process pid (a child not yet reaped) has ended."""
+    import time
+
+    end = time.monotonic() + within
+    while time.monotonic() < end:
+        try:
+            with open(f"/proc/{pid}/stat") as f:
+                if f.read().rsplit(")", 1)[1].split()[0] in ("Z", "X"):
+                    return
+        except FileNotFoundError:
+            return
+        time.sleep(0.005)
+    raise AssertionError(f"process {pid} still running after {within} s")
+
+
+def test_a_half_done_is_not_searched_again_when_a_send_fails_before_its_last_word(
+        forks, monkeypatch, tmp_path):
+    """The parent reads the child's plans; the child then sends its last word
+    and exits; handling the plans, the parent sends the best cost back, which
+    fails (the pipe is closed).  The child's last word is in the pipe, unread:
+    its half is done, and must not be taken back and searched again (seen
+    under load: 6,682 nodes against 3,245 alone, its half counted twice, the
+    search taken back as 'lost')."""
+    import time
+
+    inst = wide(10, 1)
+    alone = BranchAndBound(inst).solve(incumbent_actions=greedy_plan(inst))
+    real_receive, real_send, real_finish = Partner.receive, Partner.send, Partner.finish
+    marker = tmp_path / "finishing"
+    seen = {"waited": 0, "plans": 0, "failed": 0}
+
+    def finish(self, final):  # (the child) its half searched: a pause before its last word
+        marker.touch()
+        time.sleep(0.3)
+        real_finish(self, final)
+
+    def receive(self, wait=0.0):
+        if self.child or seen["waited"]:
+            return real_receive(self, wait)
+        # (the parent's first look) once the child has searched its half ...
+        end = time.monotonic() + 30
+        while not marker.exists() and time.monotonic() < end:
+            time.sleep(0.005)
+        out = real_receive(self, wait)  # ... its plans, not its last word ...
+        _ended(self.other)  # ... which is in the pipe, unread, when the plans are handled
+        seen["waited"] = 1
+        seen["plans"] = sum(m[0] == "inc" for m in out) if self.final is None else -1
+        return out
+
+    def send(self, msg):
+        lost = self.lost
+        real_send(self, msg)
+        seen["failed"] += self.lost and not lost and not self.child
+
+    monkeypatch.setattr(Partner, "receive", receive)
+    monkeypatch.setattr(Partner, "send", send)
+    monkeypatch.setattr(Partner, "finish", finish)
+    bb = BranchAndBound(inst)
+    res = bb.solve(incumbent_actions=greedy_plan(inst), split=at_once)
+    # the race, made to happen: plans read without the last word, a send failed
+    assert len(forks) == 1 and seen["waited"] == 1 and seen["plans"] > 0 and seen["failed"] == 1
+    assert bb.stats_partner["taken_back"] is None
+    assert res.status == Status.OPTIMAL
+    assert res.best.cost == pytest.approx(alone.best.cost, rel=1e-12)
+    # each half counted once (1.59x alone in 136 runs; taken back: 1.73-2.06x)
+    assert res.nodes <= 1.65 * alone.nodes
