@@ -35,7 +35,8 @@ plan are kept, so a candidate is run only from its first changed action;
 a candidate is dropped as soon as the cost already final, plus the robot
 distance of its actions still to come (known without the samples, so it is
 counted before any time is computed), plus the skip cost of the goals it
-never places exceeds the cost to beat.
+never places (looked up by the goals it places, which each move passes
+along) exceeds the cost to beat.
 
 Everything random comes from one ``random.Random(seed)``: the same inputs
 and the same number of rounds give the same plan.  The search stops at its
@@ -55,12 +56,11 @@ from typing import Callable, Optional, Sequence
 import numpy as np
 
 from ..plan import EPS, Instance
-from .bnb import LegSums, success_limits
+from .bnb import LegSums, _count_nonzero, success_limits
 from .partner import as_search_child, signals_held
 from .stop import Clock, Progress, StoppingCriterion
 
 _maximum = np.maximum
-_count_nonzero = np.count_nonzero
 
 Coded = tuple[int, int]
 
@@ -121,6 +121,7 @@ class LocalSearch:
         self.rng = random.Random(seed)
         self.t0 = np.full(self.N, inst.start_time)
         self.evaluations = 0
+        self._skips: dict[int, float] = {}  # _skipped's
         # Q_open[loc, g]: in each sample, the latest time at loc from which g
         # can still be picked and delivered in time (success_limits, widened
         # by LIMIT_SLACK s so that rounding never makes it tighter than the
@@ -180,31 +181,51 @@ class LocalSearch:
         when a placed goal misses its minimum success."""
         out = list(prefix[: start + 1]) if prefix is not None else [(self.inst.start, self.t0, 0.0)]
         loc, t, acc = out[start]
-        for loc, t, acc in self._steps(loc, t, acc, seq[start:]):
-            if t is None:
-                return None
-            out.append((loc, t, acc))
+        acts = seq[start:]
+        if self._run(loc, t, acc, acts, self._robot(loc, acts), out=out) is None:
+            return None
         return out
 
-    def _steps(self, loc, t, acc, actions):
-        """(loc, t, acc) after each of the actions in turn, from (loc, t,
-        acc); t None (and the end) where a placed goal misses its minimum
-        success.  The branch and bound's _step, operation for operation
-        (one new array, the rest in place; a wait for an item available no
-        later than the start is no operation, and skipped), on one array per
-        pair of locations, the leg with its action's time added (LegSums),
-        and each goal's numbers as Python values."""
+    def _robot(self, loc: int, actions: Sequence[Coded]) -> list[float]:
+        """Each action's robot cost (``robot_weight`` times the distance of
+        its leg), from loc: known without the samples."""
+        il, de, rw, dl = self.il, self.de, self.rw, self.dl
+        out = []
+        for kind, g in actions:
+            y = il[g] if kind == 0 else de[g]
+            out.append(rw[g] * dl[loc][y])
+            loc = y
+        return out
+
+    def _run(self, loc, t, acc, actions, robot: list[float], rest: float = 0.0,
+             above: float = np.inf, out: Optional[list] = None) -> Optional[float]:
+        """The accrued cost after the actions, run from (loc, t, acc) (robot:
+        their ``_robot`` costs); None where a placed goal misses its minimum
+        success, or as soon as that cost, plus the robot costs still to
+        come, plus ``rest`` is above ``above`` (every term only grows).
+        ``out`` gets (loc, t, acc) after each action.  The branch and bound's
+        _step, operation for operation (one new array, the rest in place; a
+        wait for an item available no later than the start is no operation,
+        and skipped), on one array per pair of locations, the leg with its
+        action's time added (LegSums), and each goal's numbers as Python
+        values; one loop, not a generator (whose resume per action was a
+        tenth of the local search's time)."""
+        ahead = sum(robot)
+        if acc + ahead + rest > above:
+            return None
         pick, place, N = self._pick, self._place, self.N
         picks, places, legs = self._legs.picks, self._legs.places, self._legs
-        rw, dl = self.rw, self.dl
+        k = 0
         for kind, g in actions:
+            d = robot[k]
+            k += 1
             if kind == 0:
                 loc2, wait, av = pick[g]
                 x = picks.get((loc, loc2))
                 t = t + (x if x is not None else legs.pick(loc, loc2))
                 if wait:
                     _maximum(t, av, out=t)
-                acc = acc + rw[g] * dl[loc][loc2]
+                acc = acc + d
             else:
                 loc2, lo, hi, ms, sc = place[g]
                 x = places.get((loc, loc2))
@@ -212,11 +233,15 @@ class LocalSearch:
                 _maximum(t, lo, out=t)
                 P = _count_nonzero(t <= hi) / N
                 if P < ms:
-                    yield loc2, None, acc
-                    return
-                acc = acc + sc * (1.0 - P) + rw[g] * dl[loc][loc2]
+                    return None
+                acc = acc + sc * (1.0 - P) + d
             loc = loc2
-            yield loc, t, acc
+            if out is not None:
+                out.append((loc, t, acc))
+            ahead -= d
+            if acc + (ahead if ahead > 0.0 else 0.0) + rest > above:
+                return None
+        return acc
 
     def cost(self, seq: Sequence[Coded]) -> Optional[float]:
         """Exact cost of a plan (None: not valid or not feasible)."""
@@ -390,7 +415,7 @@ class LocalSearch:
                 continue
             if states is not None and need:
                 loc, t, _ = states[i]
-                if np.count_nonzero(t <= Q[loc, g]) < need:
+                if _count_nonzero(t <= Q[loc, g]) < need:
                     continue
             for j in range(i, min(L, i + window) + 1):
                 if j > i and loads[j] >= self.cap:
@@ -430,20 +455,36 @@ class LocalSearch:
             out.append(b)
         return out
 
-    def _try(self, cur: list[Coded], prefix, cand: list[Coded], limit: float) -> Optional[float]:
+    def _skipped(self, placed: int) -> float:
+        """The skip costs of the allowed goals not in the mask ``placed``
+        (in goal order: the branch and bound's complete_cost sum)."""
+        v = self._skips.get(placed)
+        if v is None:
+            v = self._skips[placed] = float(sum(self.skipc[g] for g in self.allowed
+                                                if not placed >> g & 1))
+        return v
+
+    @staticmethod
+    def _mask(seq: Sequence[Coded]) -> int:
+        """The goals placed in seq, as a bit mask."""
+        m = 0
+        for k, g in seq:
+            if k == 1:
+                m |= 1 << g
+        return m
+
+    def _try(self, cur: list[Coded], prefix, cand: list[Coded], limit: float,
+             placed: int) -> Optional[float]:
         """Exact cost of cand if it is feasible and below limit (else None),
-        run from its first action that differs from cur.  cand must be
-        valid (every move builds valid plans only)."""
+        run from its first action that differs from cur (``placed``: the
+        goals cand places, ``_mask``).  cand must be valid (every move builds
+        valid plans only)."""
         self._tick()
         p = 0
         m = min(len(cur), len(cand))
         while p < m and cur[p] == cand[p]:
             p += 1
-        placed = [False] * self.G
-        for k, g in cand:
-            if k == 1:
-                placed[g] = True
-        skipped = float(sum(self.skipc[g] for g in self.allowed if not placed[g]))
+        skipped = self._skipped(placed)
         rest = self.base + skipped
         if rest > limit:
             return None
@@ -452,35 +493,24 @@ class LocalSearch:
         # costed first, a candidate too long to win is dropped before any
         # time is computed (with a margin far above rounding, so that no
         # candidate the exact check would keep is dropped)
-        il, de, rw, dl = self.il, self.de, self.rw, self.dl
-        todo = []
-        x = loc
-        for kind, g in cand[p:]:
-            y = il[g] if kind == 0 else de[g]
-            todo.append(rw[g] * dl[x][y])
-            x = y
-        ahead = sum(todo)
-        margin = 1e-9 * max(1.0, abs(limit))
-        if acc + ahead + rest > limit + margin:
+        acts = cand[p:]
+        acc = self._run(loc, t, acc, acts, self._robot(loc, acts), rest,
+                        limit + 1e-9 * max(1.0, abs(limit)))
+        if acc is None:
             return None
-        above = limit + margin
-        for k, (loc, t, acc) in enumerate(self._steps(loc, t, acc, cand[p:])):
-            if t is None:
-                return None
-            ahead -= todo[k]
-            if acc + (ahead if ahead > 0.0 else 0.0) + rest > above:
-                return None
         c = acc + self.base + skipped  # complete_cost's sum, to the last bit
         return c if c < limit else None
 
     def _neighbours(self, cur: list[Coded], prefix):
         """All moves of the neighbourhood, in a random order of kinds and
-        goals, each as (candidate, base): base None, or a plan and its
-        states (``states``) the candidate is to be run from instead of cur
-        (it shares a longer prefix with the candidate)."""
+        goals, each as (candidate, base, placed): base None, or a plan and
+        its states (``states``) the candidate is to be run from instead of
+        cur (it shares a longer prefix with the candidate); placed: the
+        goals the candidate places (``_mask``)."""
         rng = self.rng
         placed = [g for k, g in cur if k == 1]
         inplan = set(placed)
+        mask = self._mask(cur)
         optional = [g for g in placed if not self.must[g] and not self.payload[g]]
         skipped = [g for g in self.allowed if g not in inplan]
         loads = self._loads(cur)
@@ -492,13 +522,13 @@ class LocalSearch:
                 gs = optional[:]
                 rng.shuffle(gs)
                 for g in gs:
-                    yield [a for a in cur if a[1] != g], None
+                    yield [a for a in cur if a[1] != g], None, mask & ~(1 << g)
             elif kind == "insert":
                 gs = skipped[:]
                 rng.shuffle(gs)
                 for g in gs:
                     for cand in self._insertions(cur, g, states=prefix):
-                        yield cand, None
+                        yield cand, None, mask | 1 << g
             elif kind == "relocate":
                 gs = placed[:]
                 rng.shuffle(gs)
@@ -517,7 +547,7 @@ class LocalSearch:
                     # was is a move of the other action, tried in this scan
                     for cand in self._insertions(rest, g, states=base and base[1],
                                                  besides=(p0, q0)):
-                        yield cand, base
+                        yield cand, base, mask
             elif kind == "swap":
                 # two goals placed near each other trade places: each takes
                 # the other's pick and place positions (the loads, and so
@@ -530,7 +560,7 @@ class LocalSearch:
                 pairs = [(a, b) for i, a in enumerate(gs) for b in gs[i + 1:i + 1 + SWAP_NEAR]]
                 rng.shuffle(pairs)
                 for a, b in pairs:
-                    yield [(k, b if g == a else a if g == b else g) for k, g in cur], None
+                    yield [(k, b if g == a else a if g == b else g) for k, g in cur], None, mask
             else:
                 L = len(cur)
                 pos = list(range(L))
@@ -539,14 +569,15 @@ class LocalSearch:
                     act = cur[a]
                     rest = cur[:a] + cur[a + 1:]
                     for b in self._move_targets(cur, a, loads):
-                        yield rest[:b] + [act] + rest[b:], None
+                        yield rest[:b] + [act] + rest[b:], None, mask
 
     def _descend(self, cur: list[Coded], cost: float) -> tuple[list[Coded], float]:
         """First improvement until no move improves."""
         prefix = self.states(cur)
         while True:
-            for cand, base in self._neighbours(cur, prefix):
-                c = self._try(*(base or (cur, prefix)), cand, cost - 1e-9 * max(1.0, abs(cost)))
+            for cand, base, placed in self._neighbours(cur, prefix):
+                c = self._try(*(base or (cur, prefix)), cand, cost - 1e-9 * max(1.0, abs(cost)),
+                              placed)
                 if c is not None:
                     p = 0
                     while p < min(len(cur), len(cand)) and cur[p] == cand[p]:
@@ -593,9 +624,10 @@ class LocalSearch:
             return seq
         for g in skipped:
             prefix = self.states(seq)
+            placed = self._mask(seq) | 1 << g
             best = None
             for cand in self._insertions(seq, g, states=prefix):
-                c = self._try(seq, prefix, cand, cost if best is None else best[1])
+                c = self._try(seq, prefix, cand, cost if best is None else best[1], placed)
                 if c is not None:
                     best = (cand, c)
             if best is not None:

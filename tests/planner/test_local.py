@@ -184,19 +184,20 @@ def test_costs_and_early_exits_are_those_of_the_branch_and_bound(k):
     tried = kept = based = 0
     for cur in starts:
         prefix = ls.states(cur)
-        for cand, base in ls._neighbours(cur, prefix):
+        for cand, base, placed in ls._neighbours(cur, prefix):
+            assert placed == ls._mask(cand)
             c = ls.cost(cand)
             ref = _bnb_cost(bb, cand)
             assert (c is None) == (ref is None or not ls.valid(cand))
             froms = [(cur, prefix)] + ([base] if base is not None else [])
             based += base is not None
             if c is None:
-                assert all(ls._try(*b, cand, np.inf) is None for b in froms)
+                assert all(ls._try(*b, cand, np.inf, placed) is None for b in froms)
                 continue
             assert c == ref
             for limit in (c * (1 + rng.uniform(-0.05, 0.05)), c + 1e-7, c, np.nextafter(c, np.inf)):
                 for b in froms:
-                    got = ls._try(*b, cand, limit)
+                    got = ls._try(*b, cand, limit, placed)
                     assert got == (c if c < limit else None), (cand, c, limit, got)
                     tried += 1
                     kept += got is not None
@@ -281,7 +282,7 @@ def test_relocations_left_out_are_moves_of_the_same_scan():
         ls = LocalSearch(inst, seed=k)
         cur = _run(inst, rounds=3).actions
         prefix = ls.states(cur)
-        scan = [tuple(c) for c, _ in ls._neighbours(cur, prefix)]
+        scan = [tuple(c) for c, _, _ in ls._neighbours(cur, prefix)]
         for g in {g for _, g in cur}:
             rest = [a for a in cur if a[1] != g]
             for c in ls._insertions(rest, g, states=ls.states(rest)):  # as the scan filters
@@ -335,7 +336,7 @@ def test_the_neighbourhood_holds_every_near_swap_and_each_is_valid(capacity):
         ls = _quiet(LocalSearch(inst, seed=k))
         plan = greedy_plan(inst)
         assert ls.cost(plan) is not None
-        scan = {tuple(c) for c, _ in ls._neighbours(plan, ls.states(plan))}
+        scan = {tuple(c) for c, _, _ in ls._neighbours(plan, ls.states(plan))}
         swaps = _near_swaps(ls, plan)
         assert swaps <= scan
         assert all(ls.valid(list(c)) for c in swaps)
