@@ -114,6 +114,11 @@ def test_the_operators_walk(live, page, shot, browser):
         revs = c.get(f"/sessions/{sid}/revisions").json()
     assert revs[3]["undo_of"] == 2 and revs[3]["constraints"] == revs[1]["constraints"]
     expect(page.get_by_test_id("revision-list").get_by_test_id("revision-row")).to_have_count(4)
+    # each of its cells lays out as a table cell (a flex cell drew its own
+    # rule, short of its row's, past the table's edge)
+    displays = page.locator("[data-testid=revision-list] :is(th, td)").evaluate_all(
+        "els => els.map(e => getComputedStyle(e).display)")
+    assert set(displays) == {"table-cell"}, displays
 
     # approve Plan 2 (the page asks first) and read it through the API
     page.once("dialog", lambda d: d.accept())
