@@ -979,11 +979,6 @@ class BranchAndBound:
                     if partner.child and (partner.lost or partner.stop_asked):
                         stopped_by = "limit"
                         break
-                    if partner.lost and partner.final is None:
-                        # a send failed while the messages read were handled
-                        # (the child had ended): its last word may have come
-                        # since, and then its half is done, not lost
-                        partner.receive()
                     fin = partner.final
                     if (partner.lost and fin is None) or (
                             fin is not None and fin["stopped_by"] == "memory"):

@@ -74,6 +74,7 @@ class Partner:
         self.lower_bound = float("-inf")
         self.open_nodes = 0
         self.theirs: list = []  # (parent) the open list's entries the child took
+        self.unread: list[tuple] = []  # read when a send failed, for the next receive
         self.last_status = float("-inf")  # (child) when it last sent its state
 
     @classmethod
@@ -105,18 +106,22 @@ class Partner:
         try:
             self.conn.send(msg)
         except (OSError, ValueError):  # (ValueError: the pipe is closed)
+            # the other has ended: what it sent before, its last word among
+            # it, is in the pipe; read now (final, the counts), and returned
+            # by the next receive
+            self.unread = self.receive()
             self.lost = True
 
     def receive(self, wait: float = 0.0) -> list[tuple]:
-        """The messages that came (waiting up to ``wait`` s for the first).
-        Once the other is taken for lost, what it sent before is still read
-        (without waiting): a send fails when the child has ended, and its
-        last word may be in the pipe, unread."""
-        out: list[tuple] = []
-        if self.conn.closed:
+        """The messages that came (waiting up to ``wait`` s for the first),
+        after those read when a send failed.  Once the other is lost there
+        is nothing more to read: the pipe broke (EOF) after all it sent, or
+        a send failed and what it sent was read then."""
+        out, self.unread = self.unread, []
+        if self.lost or self.conn.closed:
             return out
         try:
-            if self.conn.poll(0.0 if self.lost else wait):
+            if self.conn.poll(wait):
                 while True:
                     msg = self.conn.recv()
                     out.append(msg)
@@ -152,8 +157,6 @@ class Partner:
             clock = Clock()
             while self.final is None and not self.lost and clock.elapsed() < wait:
                 self.receive(0.05)
-        if self.final is None and self.lost:
-            self.receive()  # its last word, if it came before the pipe broke
         if self.final is None:
             try:
                 os.kill(self.other, signal.SIGKILL)
