@@ -172,9 +172,7 @@ class LocalSearch:
 
     def _final(self, acc: float, seq: Sequence[Coded]) -> float:
         """The branch and bound's ``complete_cost`` of a complete plan."""
-        placed = {g for k, g in seq if k == 1}
-        rest = sum(self.skipc[g] for g in self.allowed if g not in placed)
-        return acc + self.base + float(rest)
+        return acc + self.base + self._skipped(self._mask(seq))
 
     def states(self, seq: Sequence[Coded], start: int = 0, prefix=None):
         """(loc, t, acc) before the first action and after each action; None
